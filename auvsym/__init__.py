@@ -1,0 +1,34 @@
+"""auvsym: the paper's quantized AUV formation tracking system in CasADi.
+
+The symbolic core: kinematics (eqs. 1-2), vehicle model (eq. 3), quantizers
+(eqs. 7, 9), graph (section 2.3), reference trajectories, the control law
+(eq. 49), distributed observers (eqs. 19-22) and scenarios. The packages
+``verification``, ``codegen`` and ``reports`` build on it; the core never
+imports them.
+"""
+
+from .control_law import (DELTA_MAX, INPUTS, OUTPUTS, X_STAR, control_law,
+                          controller_function, solve_tau)
+from .errors import (AuvsymError, ExpressionError, GraphError, InadmissibleError,
+                     PitchSingularityError, ScenarioError, VehicleError)
+from .graph import Graph
+from .kinematics import J, check_pitch, euler_T, euler_T_inv, rotation, skew
+from .observers import ObserverNetwork
+from .quantizers import (hysteresis_levels, hysteresis_step, log_levels, log_quantize,
+                         numeric_hysteresis, numeric_log_quantize)
+from .reference import Reference, parse_expression
+from .scenario import Scenario, builtin_scenarios, load_scenario, scenario_to_toml
+from .vehicle import Vehicle, builtin_vehicles, load_vehicle
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DELTA_MAX", "INPUTS", "OUTPUTS", "X_STAR", "control_law", "controller_function",
+    "solve_tau", "AuvsymError", "ExpressionError", "GraphError", "InadmissibleError",
+    "PitchSingularityError", "ScenarioError", "VehicleError", "Graph", "J", "check_pitch",
+    "euler_T", "euler_T_inv", "rotation", "skew", "ObserverNetwork", "hysteresis_levels",
+    "hysteresis_step", "log_levels", "log_quantize", "numeric_hysteresis",
+    "numeric_log_quantize", "Reference", "parse_expression", "Scenario",
+    "builtin_scenarios", "load_scenario", "scenario_to_toml", "Vehicle",
+    "builtin_vehicles", "load_vehicle", "__version__",
+]

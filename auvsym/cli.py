@@ -1,0 +1,85 @@
+"""Command-line interface ``auvsym`` (SPEC section 12).
+
+Exit codes: 0 done; 1 done but inadmissible / a corrected claim fails; 2 bad
+input or usage (one message on stderr, no traceback); 3 runtime failure.
+This is the only module of ``auvsym`` that ties the core to the packages
+above it (verification, codegen, reports).
+"""
+
+import argparse
+import json
+import sys
+
+from .errors import AuvsymError
+
+__all__ = ["main", "EXIT_OK", "EXIT_FINDING", "EXIT_USAGE", "EXIT_RUNTIME"]
+
+EXIT_OK, EXIT_FINDING, EXIT_USAGE, EXIT_RUNTIME = 0, 1, 2, 3
+
+
+class UsageError(AuvsymError):
+    """Bad command-line usage."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _scenario_arg(p):
+    p.add_argument("scenario", nargs="?", default="paper",
+                   help="built-in scenario name or path to a TOML file (default: paper)")
+
+
+def build_parser():
+    """The argument parser of ``auvsym``."""
+    parser = _Parser(prog="auvsym", description=(
+        "Adaptive formation tracking of AUVs under quantized measurements and inputs: "
+        "model, verification of the paper's claims, C code generation, simulation, reports."))
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    p = sub.add_parser("show", help="print the resolved scenario (every default filled in)")
+    _scenario_arg(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of TOML")
+    return parser
+
+
+def cmd_scenarios(args):
+    from .scenario import builtin_scenarios
+    rows = builtin_scenarios()
+    width = max(len(n) for n, _ in rows)
+    for name, description in rows:
+        print(f"{name:<{width}}  {description}")
+    return EXIT_OK
+
+
+def cmd_show(args):
+    from .scenario import load_scenario, scenario_to_toml
+    scenario = load_scenario(args.scenario)
+    if args.json:
+        print(json.dumps(scenario.to_dict(), indent=2))
+    else:
+        print(scenario_to_toml(scenario), end="")
+    return EXIT_OK
+
+
+COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show}
+
+
+def main(argv=None):
+    """Entry point; returns the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except AuvsymError as exc:
+        print(f"auvsym: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("auvsym: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

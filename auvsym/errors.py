@@ -1,0 +1,57 @@
+"""Exceptions of auvsym.
+
+Misuse and bad input raise one of these; a claim of the paper that fails is a
+result (see ``verification``), never an exception. All subclass ``ValueError``
+so callers that only know the built-ins still catch them.
+"""
+
+__all__ = ["AuvsymError", "ScenarioError", "VehicleError", "ExpressionError",
+           "GraphError", "PitchSingularityError", "InadmissibleError"]
+
+
+class AuvsymError(ValueError):
+    """Base class of every error auvsym raises for bad input or misuse."""
+
+
+class ScenarioError(AuvsymError):
+    """A scenario file is invalid.
+
+    Parameters
+    ----------
+    source : str
+        The file (or built-in name) the value came from.
+    key : str
+        Dotted key of the offending value, e.g. ``"gains.k_e1"``.
+    value : object
+        The offending value as read.
+    reason : str
+        What is wrong with it.
+    """
+
+    def __init__(self, source, key, value, reason):
+        self.source, self.key, self.value, self.reason = source, key, value, reason
+        super().__init__(f"{source}: {key} = {value!r}: {reason}")
+
+
+class VehicleError(AuvsymError):
+    """A vehicle description is invalid (same fields as ``ScenarioError``)."""
+
+    def __init__(self, source, key, value, reason):
+        self.source, self.key, self.value, self.reason = source, key, value, reason
+        super().__init__(f"{source}: {key} = {value!r}: {reason}")
+
+
+class ExpressionError(AuvsymError):
+    """A reference expression is not in the safe whitelist grammar."""
+
+
+class GraphError(AuvsymError):
+    """A communication graph is invalid (not connected, bad edge, ...)."""
+
+
+class PitchSingularityError(AuvsymError):
+    """A pose reaches the Euler-angle singularity ``|theta| >= pi/2 - 1e-3``."""
+
+
+class InadmissibleError(AuvsymError):
+    """A parameter lies outside the range where the control law is defined."""

@@ -1,0 +1,259 @@
+"""The two quantizers of the paper (section 2.4, SPEC section 4).
+
+* `log_quantize`: the logarithmic quantizer ``Q`` of eq. (7) applied to the
+  relative measurements; memoryless, elementwise, odd.
+* `hysteresis_step`: the hysteresis quantizer ``q`` of eq. (9) applied to each
+  actuator channel, as a state machine ``(u, q_prev) -> q`` whose state is the
+  current output. The printed eq. (9) switches on ``sign(u_dot)``; read
+  literally it chatters on a noisy input (`hysteresis_literal`, kept for
+  comparison), which defeats a hysteresis. SPEC section 4 gives the state
+  machine implemented here, for which Lemma 1 holds.
+
+Both are CasADi expressions (SX/MX in, same out; parameters may be numbers or
+symbols), so the same definition is used by the checks, the generated C and
+the simulation. `numeric` evaluates them on NumPy arrays.
+"""
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["log_quantize", "log_levels", "hysteresis_step", "hysteresis_levels",
+           "hysteresis_literal", "numeric_log_quantize", "numeric_hysteresis"]
+
+
+# ----- logarithmic quantizer, eq. (7) ------------------------------------
+
+def log_quantize(u, sigma, u0):
+    """Logarithmic quantizer ``Q(u)`` of eq. (7), elementwise.
+
+    ``rho1 = (1 - sigma)/(1 + sigma)``, levels ``u_j = u0 rho1^(1-j)``,
+    ``j = 1, 2, ...``; ``Q(u) = sign(u) u_j`` on the band
+    ``u_j/(1+sigma) < |u| <= u_j/(1-sigma)`` and ``Q(u) = 0`` for
+    ``|u| < u0/(1+sigma)``. The single point ``|u| = u0/(1+sigma)``, which
+    SPEC's strict inequalities leave uncovered, takes level ``u0`` as in the
+    paper's (7) (``<=``); there ``|Q - u| = sigma |u|`` exactly.
+
+    Parameters
+    ----------
+    u : casadi SX/MX, any shape
+    sigma : float or scalar expression, in (0, 1)
+    u0 : float or scalar expression, > 0
+        The smallest level (``u0/(1+sigma)`` is the dead-zone edge).
+
+    Returns
+    -------
+    Q : same type and shape as `u`
+    """
+    a = ca.fabs(u)
+    ln_r = ca.log((1 + sigma) / (1 - sigma))  # ln(1/rho1) > 0
+    # lowest j with u_j/(1-sigma) >= |u|: n = j - 1 >= 0
+    n = ca.fmax(0, ca.ceil(ca.log(ca.fmax(a, u0 * 1e-300) * (1 - sigma) / u0) / ln_r))
+    v = u0 * ca.exp(n * ln_r)
+    # one exact fix-up against rounding of log/ceil at a band edge
+    v = ca.if_else(a > v / (1 - sigma), v * ((1 + sigma) / (1 - sigma)),
+                   ca.if_else(ca.logic_and(n > 0, a <= v / (1 + sigma)),
+                              v * ((1 - sigma) / (1 + sigma)), v))
+    return ca.if_else(a < u0 / (1 + sigma), 0, ca.sign(u) * v)
+
+
+def log_levels(sigma, u0, upto):
+    """Positive levels ``u_j`` of eq. (7) with ``u_j/(1+sigma) <= upto``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (k,)
+    """
+    rho1 = (1 - sigma) / (1 + sigma)
+    levels = [u0]
+    while levels[-1] / rho1 / (1 + sigma) <= upto:
+        levels.append(levels[-1] / rho1)
+    return np.array(levels)
+
+
+# ----- hysteresis quantizer, eq. (9) as a state machine ---------------------
+
+def _level_value(k, delta, u_min, ln_r):
+    """Value of level ``k >= 1`` in the ordered set u_1 < u_1(1+d) < u_2 < ...
+
+    ``k = 2i-1`` is ``u_i``, ``k = 2i`` is ``u_i (1+delta)``; ``k = 0`` is 0.
+    """
+    km1 = ca.fmax(k - 1, 0)
+    i1 = ca.floor(km1 / 2)
+    half = km1 - 2 * i1
+    v = u_min * ca.exp(i1 * ln_r) * (1 + half * delta)
+    return ca.if_else(k > 0, v, 0)
+
+
+def _fix_level(k, a, delta, u_min, ln_r):
+    """Move ``k`` by one so that the band of its value contains ``a`` (rounding)."""
+    v = _level_value(k, delta, u_min, ln_r)
+    too_low = ca.logic_and(k > 0, a > v / (1 - delta))
+    too_high = ca.logic_and(k > 1, a <= v / (1 + delta))
+    return k + too_low - too_high
+
+
+def hysteresis_step(u, q_prev, delta, u_min):
+    """One step of the hysteresis quantizer (SPEC section 4), elementwise.
+
+    Each nonzero output ``v`` owns the band ``(|v|/(1+delta), |v|/(1-delta)]``
+    (same sign), output 0 owns ``[0, u_min]``. The output holds while ``|u|``
+    stays in the band of the current output; on leaving upward it takes the
+    lowest level whose band contains ``|u|``, downward the highest. A sign
+    change passes through 0. The output set is ``{0, +-u_i, +-u_i(1+delta)}``
+    with ``u_i = u_min rho2^(1-i)``, ``rho2 = (1-delta)/(1+delta)``.
+
+    Parameters
+    ----------
+    u : casadi SX/MX
+        Current input (e.g. one channel of ``tau``).
+    q_prev : same shape as `u`
+        The quantizer state: its previous output (0 initially).
+    delta : float or scalar expression, in (0, 1)
+    u_min : float or scalar expression, > 0
+
+    Returns
+    -------
+    q : same shape as `u`
+        The new output (and new state).
+
+    Notes
+    -----
+    Lemma 1 (eqs. 10-11) follows from the band rule: ``|q - u| <= delta |u|``
+    whenever ``q != 0``, and ``q = 0`` only while ``|u| <= u_min``.
+    """
+    a = ca.fabs(u)
+    ln_r = ca.log((1 + delta) / (1 - delta))
+    c2 = ca.log(1 + delta) / ln_r           # ln(1+d)/ln(1/rho2), in (0, 1)
+    c1 = 1 - c2                              # ln(1/(1-d))/ln(1/rho2)
+    x = ca.log(ca.fmax(a, u_min * 1e-300) / u_min) / ln_r
+
+    # lowest level whose band contains a (a > u_min): upper edges in x-units
+    # are U_{2j-1} = j-1+c1 and U_{2j} = j
+    j = ca.fmax(ca.ceil(x), 1)
+    k_up = ca.if_else(x <= j - 1 + c1, 2 * j - 1, 2 * j)
+    k_up = _fix_level(k_up, a, delta, u_min, ln_r)
+    # highest level whose band contains a: lower edges L_{2i} = i-1 and
+    # L_{2i-1} = i-1-c2
+    k_dn = ca.fmax(ca.fmax(2 * ca.ceil(x), 2 * ca.ceil(x + c2) - 1), 0)
+    k_dn = ca.if_else(a <= u_min / (1 + delta), 0, _fix_level(k_dn, a, delta, u_min, ln_r))
+
+    w = ca.if_else(q_prev * u > 0, ca.fabs(q_prev), 0)   # a sign change passes through 0
+    upper = ca.if_else(w > 0, w / (1 - delta), u_min)
+    lower = w / (1 + delta)                                # 0 for the zero output
+    leaving_up = a > upper
+    leaving_down = ca.logic_and(w > 0, a <= lower)
+    new = ca.if_else(leaving_up, _level_value(k_up, delta, u_min, ln_r),
+                     ca.if_else(leaving_down, _level_value(k_dn, delta, u_min, ln_r), w))
+    return ca.sign(u) * new
+
+
+def hysteresis_levels(delta, u_min, upto):
+    """Positive outputs ``u_i, u_i(1+delta)`` of eq. (9) that can occur for
+    ``|u| <= upto`` (bands that start below `upto`), in increasing order.
+
+    Remark 4: this set is finite for bounded input.
+
+    Returns
+    -------
+    numpy.ndarray, shape (k,)
+    """
+    rho2 = (1 - delta) / (1 + delta)
+    out, ui = [], u_min
+    while ui / (1 + delta) < upto:
+        out.append(ui)
+        if ui < upto:
+            out.append(ui * (1 + delta))
+        ui /= rho2
+    return np.array(out)
+
+
+def hysteresis_literal(u, delta, u_min, q0=0.0):
+    """Eq. (9) read literally, switching on ``sign(u_dot)``; for comparison only.
+
+    ``u_dot`` is the sign of the sample difference. Where no case of (9)
+    applies (e.g. ``u_dot > 0`` below ``u_min/(1+delta)``) or ``u_dot = 0``,
+    the output holds.
+
+    Parameters
+    ----------
+    u : array-like, shape (N,)
+        Input sequence.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+    """
+    u = np.asarray(u, dtype=float)
+    rho2 = (1 - delta) / (1 + delta)
+    out = np.empty_like(u)
+    q, prev = q0, u[0]
+    for k, uk in enumerate(u):
+        du = np.sign(uk - prev) if k else 0.0
+        a, s = abs(uk), np.sign(uk)
+        if du != 0:
+            if a < u_min / (1 + delta) and du < 0 or u_min / (1 + delta) <= a <= u_min and du > 0:
+                q = 0.0
+            else:
+                i = max(1, int(np.floor(np.log(max(a, u_min) / u_min) / np.log(1 / rho2))) + 1)
+                for ui in (u_min / rho2 ** (i - 2), u_min / rho2 ** (i - 1)):
+                    if ui < u_min:
+                        continue
+                    if (ui / (1 + delta) < a <= ui and du < 0) or (ui < a <= ui / (1 - delta) and du > 0):
+                        q = s * ui
+                    elif (ui < a <= ui / (1 - delta) and du < 0) or \
+                            (ui / (1 - delta) < a <= ui * (1 + delta) / (1 - delta) and du > 0):
+                        q = s * ui * (1 + delta)
+        out[k] = q
+        prev = uk
+    return out
+
+
+# ----- numeric evaluation --------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def _log_function():
+    u, s, u0 = ca.SX.sym("u"), ca.SX.sym("sigma"), ca.SX.sym("u0")
+    return ca.Function("log_quantize", [u, s, u0], [log_quantize(u, s, u0)],
+                       ["u", "sigma", "u0"], ["Q"])
+
+
+@functools.lru_cache(maxsize=None)
+def _hyst_function():
+    u, q, d, um = (ca.SX.sym(n) for n in ("u", "q_prev", "delta", "u_min"))
+    return ca.Function("hysteresis_step", [u, q, d, um], [hysteresis_step(u, q, d, um)],
+                       ["u", "q_prev", "delta", "u_min"], ["q"])
+
+
+def numeric_log_quantize(u, sigma, u0):
+    """`log_quantize` on a NumPy array (any shape), returns an array."""
+    u = np.asarray(u, dtype=float)
+    flat = u.reshape(1, -1)
+    out = _log_function().map(flat.shape[1])(flat, sigma, u0)
+    return np.asarray(out).reshape(u.shape)
+
+
+def numeric_hysteresis(u, delta, u_min, q0=0.0):
+    """Run the hysteresis state machine over a sequence of inputs.
+
+    Parameters
+    ----------
+    u : array-like, shape (N,) or (N, c)
+        Input sequence (rows are time steps, columns independent channels).
+    q0 : float or array-like, shape (c,)
+        Initial state.
+
+    Returns
+    -------
+    numpy.ndarray, same shape as `u`
+        The output at each step. The loop runs inside CasADi (``mapaccum``).
+    """
+    u = np.asarray(u, dtype=float)
+    u2 = u.reshape(u.shape[0], -1)
+    c = u2.shape[1]
+    uc, qc = ca.SX.sym("u", c), ca.SX.sym("q", c)
+    step = ca.Function("hyst_vec", [qc, uc], [hysteresis_step(uc, qc, delta, u_min)])
+    q = np.broadcast_to(np.asarray(q0, dtype=float), (c,))
+    out = step.mapaccum(u2.shape[0])(q, u2.T)
+    return np.asarray(out).T.reshape(u.shape)

@@ -1,0 +1,506 @@
+"""Scenario files (SPEC section 11): loading, validation, serialization.
+
+A scenario is a TOML file (or a built-in name: `builtin_scenarios`). The
+loader validates every key once, here at the boundary, and returns an
+immutable `Scenario`; any problem raises `ScenarioError` naming the file, the
+dotted key and the bad value. Expressions of the reference are parsed by the
+whitelist parser of `auvsym.reference`, never evaluated.
+"""
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .control_law import DELTA_MAX
+from .errors import AuvsymError, ExpressionError, GraphError, ScenarioError
+from .graph import Graph
+from .kinematics import PITCH_LIMIT
+from .reference import Reference, parse_expression
+from .vehicle import load_vehicle
+
+__all__ = ["Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
+           "ObserverSettings", "SimulationSettings", "Disturbance", "Scenario",
+           "load_scenario", "builtin_scenarios", "scenario_to_toml", "INTEGRATORS"]
+
+_DATA = Path(__file__).parent / "data" / "scenarios"
+#: CasADi integrator plugins the simulation accepts.
+INTEGRATORS = ("rk", "cvodes", "idas", "collocation")
+_REQUIRED = object()
+
+
+@dataclasses.dataclass(frozen=True)
+class Agent:
+    """One AUV of the fleet."""
+
+    vehicle: str  #: built-in vehicle name or path, as written in the file
+    eta0: tuple  #: initial pose (m, rad), shape (6,)
+    nu0: tuple  #: initial body velocity (m/s, rad/s), shape (6,)
+    offset: tuple  #: formation offset d_i (m), shape (3,)
+    pinned: bool  #: sees the reference (distributed observers, b_i = 1)
+    model: object = dataclasses.field(compare=False, repr=False, default=None)  #: Vehicle
+
+
+@dataclasses.dataclass(frozen=True)
+class Gains:
+    """Controller gains (all > 0)."""
+
+    k_e1: float  #: 1/s, position error gain of eq. (17)
+    k_e2: float  #: 1/s, attitude error gain of eq. (31)
+    k_ev: float  #: N s/m, velocity error gain of eq. (49)
+    epsilon: float  #: smoothing width of the tanh terms of eq. (49)
+
+
+@dataclasses.dataclass(frozen=True)
+class MeasurementQuantizer:
+    """Logarithmic quantizer of the relative measurements, eq. (7)."""
+
+    kind: str  #: "logarithmic" or "none"
+    sigma: float  #: in (0, 1); 0 when kind = "none"
+    u0: float  #: m, smallest level
+
+
+@dataclasses.dataclass(frozen=True)
+class InputQuantizer:
+    """Hysteresis quantizer of each actuator channel, eq. (9)."""
+
+    kind: str  #: "hysteresis" or "none"
+    delta: float  #: in (0, DELTA_MAX); 0 when kind = "none"
+    u_min: float  #: N or N m, dead zone (the paper's tau_min)
+
+
+@dataclasses.dataclass(frozen=True)
+class ObserverSettings:
+    """Reference observers (SPEC section 7)."""
+
+    mode: str  #: "exact" or "distributed"
+    nu: float  #: adaptation gain of eqs. (20), (22)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulationSettings:
+    """Sampled-data simulation (SPEC section 10)."""
+
+    duration: float  #: s
+    dt: float  #: s, control period (zero-order hold)
+    integrator: str  #: CasADi integrator plugin
+
+
+@dataclasses.dataclass(frozen=True)
+class Disturbance:
+    """Lumped disturbance of eq. (69) (section 3.4)."""
+
+    force: tuple  #: constant generalized force, body frame, shape (6,)
+    noise_bound: tuple  #: bound of uniform noise per channel, shape (6,)
+    measurement_noise: float  #: m, bound of uniform noise on relative measurements
+    seed: int  #: noise seed
+
+    @property
+    def d_bar(self):
+        """``d_bar_i`` of eq. (70): ``|force| + |noise_bound|``."""
+        return float(np.linalg.norm(self.force) + np.linalg.norm(self.noise_bound))
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A validated, immutable scenario."""
+
+    name: str
+    description: str
+    agents: tuple
+    graph: Graph
+    gains: Gains
+    measurement: MeasurementQuantizer
+    input: InputQuantizer
+    reference: Reference
+    observer: ObserverSettings
+    simulation: SimulationSettings
+    disturbance: Disturbance | None
+    source: str = dataclasses.field(default="<memory>", compare=False)
+
+    @property
+    def n(self):
+        """Number of agents."""
+        return len(self.agents)
+
+    @property
+    def sigma(self):
+        """Effective sigma (0 with no measurement quantizer)."""
+        return self.measurement.sigma if self.measurement.kind == "logarithmic" else 0.0
+
+    @property
+    def delta(self):
+        """Effective delta (0 with no input quantizer)."""
+        return self.input.delta if self.input.kind == "hysteresis" else 0.0
+
+    @property
+    def tau_min(self):
+        """Effective tau_min of eq. (49) (0 with no input quantizer)."""
+        return self.input.u_min if self.input.kind == "hysteresis" else 0.0
+
+    def gains_vector(self):
+        """Controller input ``gains = [k_e1, k_e2, k_ev, epsilon, delta, tau_min]``."""
+        g = self.gains
+        return np.array([g.k_e1, g.k_e2, g.k_ev, g.epsilon, self.delta, self.tau_min])
+
+    def with_changes(self, **sections):
+        """A copy with some fields replaced (e.g. ``measurement=...``)."""
+        return dataclasses.replace(self, **sections)
+
+    def to_dict(self):
+        """The resolved scenario as plain data, in the file schema."""
+        d = {
+            "name": self.name,
+            "description": self.description,
+            "agent": [{"vehicle": a.vehicle, "eta0": list(a.eta0), "nu0": list(a.nu0),
+                       "offset": list(a.offset), "pinned": a.pinned} for a in self.agents],
+            "graph": {"edges": [[i + 1, j + 1] for i, j in self.graph.edges],
+                      "weights": list(self.graph.weights)},
+            "gains": dataclasses.asdict(self.gains),
+            "quantizer": {"measurement": dataclasses.asdict(self.measurement),
+                          "input": dataclasses.asdict(self.input)},
+            "reference": {"position": list(self.reference.position),
+                          "attitude": list(self.reference.attitude)},
+            "observer": dataclasses.asdict(self.observer),
+            "simulation": dataclasses.asdict(self.simulation),
+        }
+        if self.disturbance is not None:
+            dist = dataclasses.asdict(self.disturbance)
+            dist["force"], dist["noise_bound"] = list(dist["force"]), list(dist["noise_bound"])
+            d["disturbance"] = dist
+        return d
+
+    @functools.cached_property
+    def digest(self):
+        """SHA-256 of the canonical JSON of `to_dict` (reproducibility stamp)."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+
+# ----- loading ------------------------------------------------------------
+
+def builtin_scenarios():
+    """``[(name, description), ...]`` of the built-in scenarios."""
+    out = []
+    for path in sorted(_DATA.glob("*.toml")):
+        data = tomllib.loads(path.read_text())
+        out.append((path.stem, data.get("description", "")))
+    return out
+
+
+def load_scenario(name_or_path):
+    """Load and validate a scenario from a built-in name or a TOML path.
+
+    Raises
+    ------
+    ScenarioError
+        With the file, the dotted key and the bad value.
+    """
+    text_path = str(name_or_path)
+    builtin = _DATA / f"{text_path}.toml"
+    if "/" not in text_path and not text_path.endswith(".toml") and builtin.is_file():
+        path, src = builtin, f"<built-in scenario {text_path}>"
+    else:
+        path, src = Path(text_path), text_path
+        if not path.is_file():
+            names = ", ".join(n for n, _ in builtin_scenarios())
+            raise ScenarioError(src, "<file>", text_path,
+                                f"no such file or built-in scenario (built-in: {names})")
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(src, "<file>", text_path, f"cannot read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(src, "<file>", text_path, f"invalid TOML: {exc}") from None
+    return _build(_Reader(src, data), path.parent, default_name=path.stem)
+
+
+class _Reader:
+    """Typed access to one TOML table; tracks the dotted path and unknown keys."""
+
+    def __init__(self, src, data, path=""):
+        self.src, self.data, self.path, self.used = src, data, path, set()
+
+    def key(self, key):
+        return f"{self.path}{key}"
+
+    def error(self, key, value, reason):
+        return ScenarioError(self.src, self.key(key), value, reason)
+
+    def has(self, key):
+        return key in self.data
+
+    def raw(self, key, default=_REQUIRED):
+        self.used.add(key)
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise self.error(key, None, "missing required key")
+            return default
+        return self.data[key]
+
+    def number(self, key, default=_REQUIRED, check=None, reason=""):
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.error(key, value, "must be a finite number")
+        if check is not None and not check(value):
+            raise self.error(key, value, reason)
+        return float(value)
+
+    def integer(self, key, default=_REQUIRED, minimum=0):
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, value, "must be an integer")
+        if value < minimum:
+            raise self.error(key, value, f"must be >= {minimum}")
+        return value
+
+    def boolean(self, key, default=_REQUIRED):
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, value, "must be true or false")
+        return value
+
+    def string(self, key, default=_REQUIRED, choices=None):
+        value = self.raw(key, default)
+        if not isinstance(value, str):
+            raise self.error(key, value, "must be a string")
+        if choices is not None and value not in choices:
+            raise self.error(key, value, f"must be one of {', '.join(map(repr, choices))}")
+        return value
+
+    def vector(self, key, n, default=_REQUIRED, nonneg=False):
+        value = self.raw(key, default)
+        if not isinstance(value, list) or len(value) != n:
+            raise self.error(key, value, f"must be a list of {n} numbers")
+        for k, v in enumerate(value):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ScenarioError(self.src, f"{self.key(key)}[{k}]", v, "must be a finite number")
+            if nonneg and v < 0:
+                raise ScenarioError(self.src, f"{self.key(key)}[{k}]", v, "must be non-negative")
+        return tuple(float(v) for v in value)
+
+    def table(self, key, required=False):
+        value = self.raw(key, _REQUIRED if required else {})
+        if not isinstance(value, dict):
+            raise self.error(key, value, "must be a table")
+        return _Reader(self.src, value, f"{self.key(key)}.")
+
+    def tables(self, key):
+        value = self.raw(key)
+        if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
+            raise self.error(key, value, "must be one or more [[agent]] tables")
+        return [_Reader(self.src, v, f"{self.key(key)}[{k + 1}].") for k, v in enumerate(value)]
+
+    def finish(self):
+        for key in self.data:
+            if key not in self.used:
+                raise self.error(key, self.data[key], "unknown key")
+
+
+def _positive(x):
+    return x > 0
+
+
+def _unit_open(x):
+    return 0 < x < 1
+
+
+def _build(r, base_dir, default_name):
+    name = r.string("name", default_name)
+    description = r.string("description", "")
+    agents = [_agent(a, base_dir) for a in r.tables("agent")]
+    n = len(agents)
+
+    g = r.table("graph", required=n > 1)
+    edges_raw = g.raw("edges", _REQUIRED if n > 1 else [])
+    if not isinstance(edges_raw, list):
+        raise g.error("edges", edges_raw, "must be a list of [i, j] pairs")
+    edges = []
+    for k, e in enumerate(edges_raw):
+        if (not isinstance(e, list) or len(e) != 2
+                or not all(isinstance(v, int) and not isinstance(v, bool) for v in e)):
+            raise ScenarioError(r.src, f"graph.edges[{k}]", e, "must be a pair [i, j] of agent numbers")
+        if not all(1 <= v <= n for v in e):
+            raise ScenarioError(r.src, f"graph.edges[{k}]", e, f"names an agent outside 1..{n}")
+        edges.append((e[0] - 1, e[1] - 1))
+    weights = g.raw("weights", [1.0] * len(edges))
+    if not isinstance(weights, list) or len(weights) != len(edges):
+        raise g.error("weights", weights, f"must be a list of {len(edges)} positive numbers")
+    for k, w in enumerate(weights):
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w > 0):
+            raise ScenarioError(r.src, f"graph.weights[{k}]", w, "must be a positive number")
+    g.finish()
+    try:
+        graph = Graph.from_edges(n, edges, weights)
+    except GraphError as exc:
+        raise ScenarioError(r.src, "graph.edges", edges_raw, str(exc)) from None
+
+    gt = r.table("gains", required=True)
+    pos = dict(check=_positive, reason="must be positive")
+    gains = Gains(k_e1=gt.number("k_e1", **pos), k_e2=gt.number("k_e2", **pos),
+                  k_ev=gt.number("k_ev", **pos), epsilon=gt.number("epsilon", 0.05, **pos))
+    gt.finish()
+
+    qt = r.table("quantizer")
+    mt = qt.table("measurement")
+    kind = mt.string("kind", "none", ("logarithmic", "none"))
+    if kind == "logarithmic":
+        meas = MeasurementQuantizer(kind, mt.number("sigma", check=_unit_open, reason="must be in (0, 1)"),
+                                    mt.number("u0", 0.01, **pos))
+    else:
+        meas = MeasurementQuantizer(kind, 0.0, mt.number("u0", 0.01, **pos))
+        _forbid(mt, "sigma", kind)
+    mt.finish()
+    it = qt.table("input")
+    kind = it.string("kind", "none", ("hysteresis", "none"))
+    if kind == "hysteresis":
+        delta = it.number("delta", check=_unit_open, reason="must be in (0, 1)")
+        if delta >= DELTA_MAX:
+            raise it.error("delta", delta, f"must be < 1/x* = {DELTA_MAX:.6f} (x* tanh x* = 1) "
+                           "for eq. (49) to have a unique solution tau")
+        inp = InputQuantizer(kind, delta, it.number("u_min", 0.02, **pos))
+    else:
+        inp = InputQuantizer(kind, 0.0, it.number("u_min", 0.02, **pos))
+        _forbid(it, "delta", kind)
+    it.finish()
+    qt.finish()
+
+    st = r.table("simulation")
+    sim = SimulationSettings(duration=st.number("duration", 60.0, **pos),
+                             dt=st.number("dt", 1e-4, **pos),
+                             integrator=st.string("integrator", "rk", INTEGRATORS))
+    if sim.dt > sim.duration:
+        raise st.error("dt", sim.dt, f"must not exceed simulation.duration = {sim.duration}")
+    st.finish()
+
+    rt = r.table("reference")
+    reference = Reference(
+        position=_expressions(rt, "position", ["40*sin(0.025*t)", "40*(1-cos(0.025*t))", "0.05*t"]),
+        attitude=_expressions(rt, "attitude", ["0", "0", "0.025*t"]))
+    rt.finish()
+    _check_reference(r.src, reference, sim.duration)
+
+    ot = r.table("observer")
+    obs = ObserverSettings(mode=ot.string("mode", "exact", ("exact", "distributed")),
+                           nu=ot.number("nu", 1.0, **pos))
+    ot.finish()
+    if obs.mode == "distributed" and not any(a.pinned for a in agents):
+        raise ScenarioError(r.src, "agent.pinned", False,
+                            "observer.mode = 'distributed' needs at least one pinned agent")
+
+    dist = None
+    if r.has("disturbance"):
+        dt_ = r.table("disturbance")
+        dist = Disturbance(force=dt_.vector("force", 6, [0.0] * 6),
+                           noise_bound=dt_.vector("noise_bound", 6, [0.0] * 6, nonneg=True),
+                           measurement_noise=dt_.number("measurement_noise", 0.0, check=lambda x: x >= 0,
+                                                        reason="must be non-negative"),
+                           seed=dt_.integer("seed", 1))
+        dt_.finish()
+    r.finish()
+    return Scenario(name=name, description=description, agents=tuple(agents), graph=graph,
+                    gains=gains, measurement=meas, input=inp, reference=reference,
+                    observer=obs, simulation=sim, disturbance=dist, source=r.src)
+
+
+def _forbid(t, key, kind):
+    if t.has(key):
+        raise t.error(key, t.data[key], f"has no meaning with kind = {kind!r}")
+
+
+def _agent(a, base_dir):
+    vehicle = a.string("vehicle", "remus100")
+    try:
+        model = load_vehicle(vehicle, str(base_dir))
+    except AuvsymError as exc:
+        raise a.error("vehicle", vehicle, str(exc)) from None
+    eta0 = a.vector("eta0", 6)
+    if abs(eta0[4]) >= PITCH_LIMIT:
+        raise ScenarioError(a.src, a.key("eta0[4]"), eta0[4],
+                            "pitch must satisfy |theta| < pi/2 - 1e-3 (T(eta2) of eq. (2) is singular)")
+    agent = Agent(vehicle=vehicle, eta0=eta0, nu0=a.vector("nu0", 6, [0.0] * 6),
+                  offset=a.vector("offset", 3), pinned=a.boolean("pinned", False), model=model)
+    a.finish()
+    return agent
+
+
+def _expressions(t, key, default):
+    value = t.raw(key, default)
+    if not isinstance(value, list) or len(value) != 3:
+        raise t.error(key, value, "must be a list of 3 expression strings")
+    import casadi as ca
+    sym = ca.SX.sym("t")
+    for k, text in enumerate(value):
+        try:
+            parse_expression(text, sym)
+        except ExpressionError as exc:
+            raise ScenarioError(t.src, f"{t.key(key)}[{k}]", text, str(exc)) from None
+    return tuple(value)
+
+
+def _check_reference(src, reference, duration):
+    """The reference must be finite and keep |theta_d| < pi/2 - 1e-3 on a
+    grid of 2001 points over [0, duration] (a grid check, not a proof)."""
+    t = np.linspace(0.0, duration, 2001)
+    ref, att = reference.evaluate(t)
+    for arr, key, texts in ((ref, "reference.position", reference.position),
+                            (att, "reference.attitude", reference.attitude)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            k, c = np.argwhere(bad)[0]
+            raise ScenarioError(src, f"{key}[{c % 3}]", texts[c % 3],
+                                f"is not finite (or has a non-finite derivative) at t = {t[k]:g}")
+    k = int(np.argmax(np.abs(att[:, 1])))
+    if abs(att[k, 1]) >= PITCH_LIMIT:
+        raise ScenarioError(src, "reference.attitude[1]", reference.attitude[1],
+                            f"reaches |theta_d| = {abs(att[k, 1]):.6g} >= pi/2 - 1e-3 at t = {t[k]:g}")
+
+
+# ----- writing ------------------------------------------------------------
+
+def scenario_to_toml(scenario):
+    """The resolved scenario as TOML text that `load_scenario` reads back to
+    the same values."""
+    d = scenario.to_dict()
+    lines = [f"# resolved scenario {scenario.name!r} (from {scenario.source}), every default filled in",
+             f"name = {_toml(d['name'])}", f"description = {_toml(d['description'])}", ""]
+    for agent in d["agent"]:
+        lines.append("[[agent]]")
+        lines += [f"{k} = {_toml(v)}" for k, v in agent.items()]
+        lines.append("")
+    for section in ("graph", "gains"):
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {_toml(v)}" for k, v in d[section].items()]
+        lines.append("")
+    for sub in ("measurement", "input"):
+        lines.append(f"[quantizer.{sub}]")
+        q = dict(d["quantizer"][sub])
+        if q["kind"] == "none":
+            q.pop("sigma" if sub == "measurement" else "delta")
+        lines += [f"{k} = {_toml(v)}" for k, v in q.items()]
+        lines.append("")
+    for section in ("reference", "observer", "simulation", "disturbance"):
+        if section in d:
+            lines.append(f"[{section}]")
+            lines += [f"{k} = {_toml(v)}" for k, v in d[section].items()]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def _toml(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a valid TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")

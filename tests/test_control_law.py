@@ -1,0 +1,134 @@
+"""SPEC section 6: the controller Function, eq. (49) solved exactly, alpha_dot."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from auvsym.control_law import (DELTA_MAX, INPUTS, OUTPUTS, X_STAR, check_delta,
+                                controller_function)
+from auvsym.errors import InadmissibleError
+from auvsym.graph import Graph
+from auvsym.kinematics import euler_T, rotation
+
+from conftest import random_controller_inputs
+
+
+def test_interface_is_exactly_spec(remus):
+    f = controller_function(remus)
+    assert f.name_in() == ["eta", "nu", "consensus", "consensus_rate", "ref", "att_ref", "offset", "gains"]
+    assert [f.size1_in(k) for k in range(8)] == [6, 6, 3, 3, 9, 9, 3, 6]
+    assert f.name_out() == ["tau", "e_v", "alpha"]
+    assert [f.size1_out(k) for k in range(3)] == [6, 6, 6]
+    assert [n for n, *_ in INPUTS] == f.name_in() and [n for n, *_ in OUTPUTS] == f.name_out()
+
+
+def test_x_star_and_delta_max():
+    assert X_STAR * np.tanh(X_STAR) == pytest.approx(1, abs=1e-15)
+    assert DELTA_MAX == pytest.approx(0.833557, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_tau_solves_eq49(law_extended, seed):
+    rng = np.random.default_rng(seed)
+    n = 2000
+    args = random_controller_inputs(rng, n)
+    tau, e_v, _, _, A, _, _ = (np.array(o) for o in law_extended.map(n)(*args))
+    eps, delta = args[7][3], args[7][4]
+    lhs = tau * (1 + delta * np.tanh(e_v * tau / eps))
+    rel = np.abs(lhs - A) / np.abs(A)
+    assert rel.max() <= 1e-12, rel.max()
+
+
+def test_tau_extreme_dimensionless_inputs(remus):
+    # the scalar equation over |b| from 1e-12 to 1e9, delta up to 0.8335
+    from auvsym.control_law import solve_tau
+    A, ev = ca.SX.sym("A"), ca.SX.sym("ev")
+    d = ca.SX.sym("d")
+    f = ca.Function("s", [A, ev, d], [solve_tau(A, ev, 1.0, d)])
+    rng = np.random.default_rng(9)
+    n = 50_000
+    As = rng.choice([-1, 1], n) * 10 ** rng.uniform(-6, 5, n)
+    evs = rng.choice([-1, 1], n) * 10 ** rng.uniform(-6, 4, n)
+    ds = np.r_[rng.uniform(0, 0.8335, n - 100), np.full(100, 0.8335)]
+    tau = np.array(f.map(n)(As, evs, ds)).ravel()
+    rel = np.abs(tau * (1 + ds * np.tanh(evs * tau)) - As) / np.abs(As)
+    assert rel.max() <= 1e-12, rel.max()
+
+
+def test_no_input_quantizer_gives_tau_equal_A(law_extended):
+    rng = np.random.default_rng(1)
+    args = random_controller_inputs(rng, 200)
+    args[7][4] = 0.0  # delta
+    args[7][5] = 0.0  # tau_min
+    tau, _, _, _, A, _, _ = (np.array(o) for o in law_extended.map(200)(*args))
+    np.testing.assert_array_equal(tau, A)
+
+
+@pytest.mark.parametrize("delta", [DELTA_MAX, 0.8336, 0.9, 1.0, -0.1])
+def test_delta_beyond_uniqueness_rejected(delta):
+    with pytest.raises(InadmissibleError, match="unique"):
+        check_delta(delta)
+
+
+def test_delta_beyond_uniqueness_really_has_several_roots():
+    # for delta > 1/x*, y(1 - delta tanh y) decreases near y = x*: three roots
+    # of eq. (49) for some A. Shown on a grid, so the limit is not arbitrary.
+    y = np.linspace(0, 5, 100_001)
+    assert np.all(np.diff(y * (1 - 0.8335 * np.tanh(y))) > 0)
+    assert np.any(np.diff(y * (1 - 0.84 * np.tanh(y))) < 0)
+
+
+def trajectory(t):
+    """A smooth pose curve eta(t) and its exact derivative."""
+    eta = np.array([3 * np.sin(0.7 * t), 2 * np.cos(0.4 * t), 0.5 * t, 0.4 * np.sin(1.1 * t),
+                    0.6 * np.cos(0.9 * t), 0.3 * t + 0.2 * np.sin(2 * t)])
+    eta_dot = np.array([2.1 * np.cos(0.7 * t), -0.8 * np.sin(0.4 * t), 0.5, 0.44 * np.cos(1.1 * t),
+                        -0.54 * np.sin(0.9 * t), 0.3 + 0.4 * np.cos(2 * t)])
+    return eta, eta_dot
+
+
+def inputs_along(t, ref_fn):
+    """Controller inputs at time t with nu on the kinematics: nu = J^{-1} eta_dot."""
+    eta, eta_dot = trajectory(t)
+    R, T = np.array(rotation(eta[3:])), np.array(euler_T(eta[3:]))
+    nu = np.r_[R.T @ eta_dot[:3], T @ eta_dot[3:]]
+    cons = np.array([np.sin(t), np.cos(1.3 * t), t ** 2 / 10])
+    cons_rate = np.array([np.cos(t), -1.3 * np.sin(1.3 * t), t / 5])
+    ref, att = (np.array(x).ravel() for x in ref_fn(t))
+    return [eta, nu, cons, cons_rate, ref, att, np.array([1.0, -2.0, 0.5]),
+            np.array([0.5, 1.0, 1000.0, 0.05, 0.2, 0.02])]
+
+
+@pytest.mark.parametrize("t", [0.3, 1.7, 4.2, 9.9])
+def test_alpha_dot_is_time_derivative_of_alpha(law_extended, t):
+    from auvsym.reference import Reference
+    ref_fn = Reference(("40*sin(0.025*t)", "3*cos(0.5*t)", "0.05*t**2"),
+                       ("0.1*sin(t)", "0.2*cos(0.3*t)", "0.025*t")).function
+    alpha = lambda s: np.array(law_extended(*inputs_along(s, ref_fn))[2]).ravel()
+    h = 1e-3
+    # 6th-order central difference: truncation ~ h^6 |alpha^(7)| ~ 1e-17, roundoff ~ 1e-16/h
+    fd = (-alpha(t - 3 * h) + 9 * alpha(t - 2 * h) - 45 * alpha(t - h)
+          + 45 * alpha(t + h) - 9 * alpha(t + 2 * h) + alpha(t + 3 * h)) / (60 * h)
+    alpha_dot = np.array(law_extended(*inputs_along(t, ref_fn))[3]).ravel()
+    np.testing.assert_allclose(alpha_dot, fd, rtol=1e-9, atol=1e-9)
+
+
+def test_kinematic_closed_loop_is_exact_consensus(law_extended):
+    # quantizers off, e_v = 0 (nu = alpha): e1_dot = -k_e1 e1 - sum_j a_ij (e1i - e1j)
+    g = Graph.from_edges(4, [(0, 1), (1, 2), (2, 3), (0, 2)], [1.0, 2.0, 0.5, 1.5])
+    rng = np.random.default_rng(4)
+    k_e1 = 0.7
+    gains = np.array([k_e1, 1.0, 1000.0, 0.05, 0.0, 0.0])
+    ref = rng.normal(size=9)
+    att = rng.normal(size=9)
+    eta = [np.r_[rng.normal(scale=10, size=3), rng.uniform(-1, 1, 3)] for _ in range(4)]
+    d = [rng.normal(size=3) for _ in range(4)]
+    e1 = np.array([eta[i][:3] - ref[:3] - d[i] for i in range(4)])
+    cons = g.laplacian @ e1  # sum_j a_ij (e1i - e1j), unquantized
+    e1_dot = []
+    for i in range(4):
+        args = [eta[i], np.zeros(6), cons[i], np.zeros(3), ref, att, d[i], gains]
+        alpha = np.array(law_extended(*args)[2]).ravel()
+        R = np.array(rotation(eta[i][3:]))
+        e1_dot.append(R @ alpha[:3] - ref[3:6])  # eta1_dot = R nu1 with nu = alpha
+    np.testing.assert_allclose(np.array(e1_dot), -k_e1 * e1 - g.laplacian @ e1, rtol=1e-13, atol=1e-12)

@@ -1,0 +1,147 @@
+"""SPEC section 4: the logarithmic quantizer (7) and the hysteresis state machine (9), Lemma 1."""
+
+import numpy as np
+import pytest
+
+from auvsym.quantizers import (hysteresis_levels, hysteresis_literal, log_levels,
+                               numeric_hysteresis, numeric_log_quantize)
+
+LOG_PARAMS = [(0.8, 0.01), (0.3, 0.2), (0.5, 1.0), (0.05, 1e-3), (0.95, 0.5)]
+HYST_PARAMS = [(0.2, 0.02), (0.5, 1.0), (0.05, 0.1), (0.8, 0.003)]
+
+
+def brute_force_Q(u, sigma, u0):
+    """Eq. (7) by enumerating levels u_j = u0 rho1^(1-j) and testing each band."""
+    rho1 = (1 - sigma) / (1 + sigma)
+    a = abs(u)
+    if a < u0 / (1 + sigma):
+        return 0.0
+    uj = u0
+    while not (uj / (1 + sigma) <= a <= uj / (1 - sigma)):
+        uj /= rho1
+    return np.sign(u) * uj
+
+
+def away_from_edges(u, sigma, u0, rel=1e-9):
+    """Keep samples farther than `rel` (relative) from every band edge."""
+    rho1 = (1 - sigma) / (1 + sigma)
+    lg = np.log(np.abs(u) * (1 + sigma) / u0) / np.log(1 / rho1)  # edges at integers
+    return u[np.abs(lg - np.round(lg)) > rel]
+
+
+@pytest.mark.parametrize("sigma,u0", LOG_PARAMS)
+def test_log_quantizer_equals_closed_form(sigma, u0):
+    rng = np.random.default_rng(1)
+    u = rng.choice([-1, 1], 4000) * u0 * 10 ** rng.uniform(-3, 6, 4000)
+    u = away_from_edges(u, sigma, u0)
+    Q = numeric_log_quantize(u, sigma, u0)
+    # same level; values differ by rounding: u0*exp(n ln(1/rho1)) here against n
+    # repeated divisions there, n < 60 levels of ~1 ulp each -> rtol 1e-13
+    np.testing.assert_allclose(Q, [brute_force_Q(x, sigma, u0) for x in u], rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("sigma,u0", LOG_PARAMS)
+def test_log_quantizer_true_sector_bounds(sigma, u0):
+    rng = np.random.default_rng(2)
+    u = rng.choice([-1, 1], 20000) * u0 * 10 ** rng.uniform(-3, 6, 20000)
+    Q = numeric_log_quantize(u, sigma, u0)
+    outside = np.abs(u) >= u0 / (1 + sigma)
+    # sector bound outside the dead zone; 4 ulps of slack for the division by (1 -+ sigma)
+    assert np.all(np.abs(Q - u)[outside] <= sigma * np.abs(u[outside]) * (1 + 4e-16))
+    assert np.all(Q[~outside] == 0)
+    assert np.all(u * Q >= 0)
+    np.testing.assert_array_equal(numeric_log_quantize(-u, sigma, u0), -Q)  # odd
+
+
+@pytest.mark.parametrize("sigma,u0", LOG_PARAMS)
+def test_log_quantizer_at_band_edges(sigma, u0):
+    # exactly on an edge u_j/(1-sigma) = u_{j+1}/(1+sigma) the value is one of the two neighbours
+    levels = log_levels(sigma, u0, 1e6 * u0)
+    edges = levels / (1 - sigma)
+    Q = numeric_log_quantize(edges, sigma, u0)
+    nxt = np.r_[levels[1:], levels[-1] / ((1 - sigma) / (1 + sigma))]
+    assert np.all(np.isclose(Q, levels, rtol=1e-12) | np.isclose(Q, nxt, rtol=1e-12))
+    # dead-zone edge takes level u0 (paper's "<=")
+    assert numeric_log_quantize(np.array([u0 / (1 + sigma)]), sigma, u0)[0] == u0
+
+
+def test_eq8_as_printed_fails_spec_counterexample():
+    # SPEC section 4: sigma = 0.3, u0 = 0.2, u = 6.3119 gives |Q - u| = 1.894 > sigma/2
+    Q = numeric_log_quantize(np.array([6.3119]), 0.3, 0.2)[0]
+    assert abs(Q - 6.3119) == pytest.approx(1.894, abs=1e-3)
+    assert abs(Q - 6.3119) > 0.3 / 2
+
+
+def random_input(rng, n, u_min):
+    """A random walk over decades with jumps, sign changes and plateaus."""
+    logmag = np.cumsum(rng.normal(scale=0.05, size=n)) + np.log(u_min)
+    logmag += np.where(rng.random(n) < 0.01, rng.normal(scale=2, size=n), 0)
+    sign = np.where(np.cumsum(rng.random(n) < 0.005) % 2 == 0, 1.0, -1.0)
+    u = sign * np.exp(np.clip(logmag, np.log(u_min) - 5, np.log(u_min) + 12))
+    u[rng.random(n) < 0.01] = 0.0
+    return u
+
+
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_hysteresis_lemma1(delta, u_min):
+    rng = np.random.default_rng(3)
+    u = random_input(rng, 100_000, u_min)
+    q = numeric_hysteresis(u, delta, u_min)
+    mu, a = np.abs(q - u), np.abs(u)
+    big = a > u_min  # eq. (10); the point |u| = u_min exactly: see the next test
+    # 4 ulps of slack for the divisions by (1 -+ delta) that define the bands
+    assert np.all(mu[big] <= delta * a[big] * (1 + 4e-16))
+    assert np.all(mu[~big] <= u_min)  # eq. (11)
+    assert (q != 0).any() and (q == 0).any()
+
+
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_hysteresis_output_set(delta, u_min):
+    rng = np.random.default_rng(4)
+    u = random_input(rng, 20_000, u_min)
+    q = numeric_hysteresis(u, delta, u_min)
+    levels = hysteresis_levels(delta, u_min, np.abs(u).max())
+    nearest = np.min(np.abs(np.abs(q)[:, None] - np.r_[0, levels][None, :]), axis=1)
+    assert np.all(nearest <= 1e-12 * np.abs(q).max())
+    assert np.all(q * u >= 0)  # never the wrong sign
+
+
+def test_hysteresis_at_dead_zone_edge_lemma_conflict():
+    # |u| = u_min exactly, coming from 0: output 0 (as in the paper's (9)), so
+    # (11) holds with equality but (10), stated for |u| >= u_min, fails there
+    q = numeric_hysteresis(np.array([0.0, 0.02]), 0.2, 0.02)
+    assert q[1] == 0.0 and abs(q[1] - 0.02) > 0.2 * 0.02
+
+
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_hysteresis_holds_inside_band(delta, u_min):
+    # from level u_2 (reached by an input just above u_2: the band of
+    # u_1(1+delta) ends at u_2 inclusive), any |u| in its band keeps it
+    u2 = u_min * (1 + delta) / (1 - delta)
+    inside = np.linspace(u2 / (1 + delta) * (1 + 1e-9), u2 / (1 - delta) * (1 - 1e-9), 50)
+    q = numeric_hysteresis(np.r_[u2 * (1 + 1e-9), inside], delta, u_min)
+    assert np.all(q == q[0]) and q[0] == pytest.approx(u2)
+
+
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_hysteresis_no_chatter_versus_literal_reading(delta, u_min):
+    rng = np.random.default_rng(6)
+    u_i = u_min * ((1 + delta) / (1 - delta)) ** 2     # the threshold u_3
+    u = u_i * (1 + 0.3 * delta * rng.uniform(-1, 1, 10_000))
+    q_sm = numeric_hysteresis(u, delta, u_min)
+    q_lit = hysteresis_literal(u, delta, u_min)
+    switches_sm = int(np.count_nonzero(np.diff(q_sm)))
+    switches_lit = int(np.count_nonzero(np.diff(q_lit)))
+    assert switches_sm <= 3, switches_sm
+    assert switches_lit >= 1000, switches_lit
+
+
+def test_hysteresis_sign_change_passes_through_zero():
+    q = numeric_hysteresis(np.array([1.0, -1.0]), 0.2, 0.02)
+    assert q[0] > 0 and q[1] < 0
+    assert abs(q[1] + 1.0) <= 0.2
+
+
+def test_hysteresis_levels_finite_for_bounded_input():  # Remark 4
+    lv = hysteresis_levels(0.2, 0.02, 100.0)
+    assert 0 < lv.size < 100 and np.all(np.diff(lv) > 0)
