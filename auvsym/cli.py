@@ -43,7 +43,34 @@ def build_parser():
     p = sub.add_parser("show", help="print the resolved scenario (every default filled in)")
     _scenario_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of TOML")
+    p = sub.add_parser("verify", help="check the paper's claims on the scenario (the claims ledger)")
+    _scenario_arg(p)
+    p.add_argument("--samples", type=_positive_int, default=10_000,
+                   help="samples per sampled check (default 10000)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print the ledger as one JSON object")
     return parser
+
+
+def _int_at_least(minimum, what):
+    """argparse type: an integer >= minimum."""
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"must be a {what} integer, got {text!r}")
+        return value
+    return parse
+
+
+_positive_int = _int_at_least(1, "positive")
+_nonneg_int = _int_at_least(0, "non-negative")
+
+
+def _progress(label):
+    print(f"auvsym: {label} ...", file=sys.stderr, flush=True)
 
 
 def cmd_scenarios(args):
@@ -65,7 +92,19 @@ def cmd_show(args):
     return EXIT_OK
 
 
-COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show}
+def cmd_verify(args):
+    from verification import verify
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario)
+    ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
+    if args.json:
+        print(json.dumps(ledger.to_json(), indent=1, allow_nan=False, default=str))
+    else:
+        print(ledger.table())
+    return ledger.exit_code
+
+
+COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify}
 
 
 def main(argv=None):

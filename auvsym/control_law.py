@@ -116,7 +116,8 @@ def solve_tau(A, e_v, epsilon, delta, iterations=NEWTON_ITERATIONS):
     return A * ratio
 
 
-def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offset, gains):
+def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offset, gains,
+                iterations=NEWTON_ITERATIONS):
     """Symbolic control law of one AUV (SPEC section 6).
 
     All arguments but `vehicle` must be SX symbols (or vertcats of SX
@@ -150,7 +151,7 @@ def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offse
     M = ca.DM(vehicle.M)
     A = (ca.mtimes(M, alpha_dot) + ca.mtimes(vehicle.C(nu), nu) + ca.mtimes(vehicle.D(nu), nu)
          + vehicle.g(eta) - Xi - k_ev * e_v - tau_min * ca.tanh(e_v / epsilon))
-    tau = solve_tau(A, e_v, epsilon, delta)                          # (49)
+    tau = solve_tau(A, e_v, epsilon, delta, iterations)              # (49)
     return {"tau": tau, "e_v": e_v, "alpha": alpha, "alpha_dot": alpha_dot,
             "e1": e1, "e2": e2, "Xi": Xi, "A": A}
 

@@ -19,7 +19,8 @@ import functools
 import casadi as ca
 import numpy as np
 
-__all__ = ["log_quantize", "log_levels", "hysteresis_step", "hysteresis_levels",
+__all__ = ["log_quantize", "log_levels", "hysteresis_step", "hysteresis_branches",
+           "hysteresis_levels",
            "hysteresis_literal", "numeric_log_quantize", "numeric_hysteresis"]
 
 
@@ -98,7 +99,12 @@ def hysteresis_step(u, q_prev, delta, u_min):
     """One step of the hysteresis quantizer (SPEC section 4), elementwise.
 
     Each nonzero output ``v`` owns the band ``(|v|/(1+delta), |v|/(1-delta)]``
-    (same sign), output 0 owns ``[0, u_min]``. The output holds while ``|u|``
+    (same sign), output 0 owns ``[0, u_min)``. SPEC section 4 gives 0 the
+    closed band ``[0, u_min]``, as the paper's (9) does; then at
+    ``|u| = u_min`` reached from 0 the output is 0 and ``|q - u| = u_min >
+    delta u_min``, so Lemma 1's (10), stated for ``|u| >= u_min``, fails at
+    that point. With the half-open band the output there is ``u_min`` exactly
+    and both (10) and (11) hold everywhere. The output holds while ``|u|``
     stays in the band of the current output; on leaving upward it takes the
     lowest level whose band contains ``|u|``, downward the highest. A sign
     change passes through 0. The output set is ``{0, +-u_i, +-u_i(1+delta)}``
@@ -121,32 +127,51 @@ def hysteresis_step(u, q_prev, delta, u_min):
     Notes
     -----
     Lemma 1 (eqs. 10-11) follows from the band rule: ``|q - u| <= delta |u|``
-    whenever ``q != 0``, and ``q = 0`` only while ``|u| <= u_min``.
+    whenever ``q != 0``, and ``q = 0`` only while ``|u| < u_min``.
     """
+    low, high = _band_levels(ca.fabs(u), delta, u_min)
     a = ca.fabs(u)
+    w = ca.if_else(q_prev * u > 0, ca.fabs(q_prev), 0)   # a sign change passes through 0
+    leaving_up = ca.if_else(w > 0, a > w / (1 - delta), a >= u_min)
+    leaving_down = ca.logic_and(w > 0, a <= w / (1 + delta))
+    new = ca.if_else(leaving_up, low, ca.if_else(leaving_down, high, w))
+    return ca.sign(u) * new
+
+
+def hysteresis_branches(u, delta, u_min):
+    """The two outputs the state machine can give for input ``u``.
+
+    Bands overlap pairwise, so ``q(u)`` depends on the history: it is the
+    lowest level whose band contains ``|u|`` (reached from below) or the
+    highest (from above). Checks that must hold "for both branches" evaluate
+    both.
+
+    Returns
+    -------
+    (q_low, q_high) : casadi expressions, same shape as `u`
+        Signed; equal where only one band contains ``|u|``.
+    """
+    low, high = _band_levels(ca.fabs(u), delta, u_min)
+    return ca.sign(u) * low, ca.sign(u) * high
+
+
+def _band_levels(a, delta, u_min):
+    """Values of the lowest and the highest level whose band contains ``a >= 0``."""
     ln_r = ca.log((1 + delta) / (1 - delta))
     c2 = ca.log(1 + delta) / ln_r           # ln(1+d)/ln(1/rho2), in (0, 1)
     c1 = 1 - c2                              # ln(1/(1-d))/ln(1/rho2)
     x = ca.log(ca.fmax(a, u_min * 1e-300) / u_min) / ln_r
 
-    # lowest level whose band contains a (a > u_min): upper edges in x-units
-    # are U_{2j-1} = j-1+c1 and U_{2j} = j
+    # lowest level whose band contains a (0 below u_min): upper edges in
+    # x-units are U_{2j-1} = j-1+c1 and U_{2j} = j
     j = ca.fmax(ca.ceil(x), 1)
     k_up = ca.if_else(x <= j - 1 + c1, 2 * j - 1, 2 * j)
-    k_up = _fix_level(k_up, a, delta, u_min, ln_r)
+    k_up = ca.if_else(a < u_min, 0, _fix_level(k_up, a, delta, u_min, ln_r))
     # highest level whose band contains a: lower edges L_{2i} = i-1 and
     # L_{2i-1} = i-1-c2
     k_dn = ca.fmax(ca.fmax(2 * ca.ceil(x), 2 * ca.ceil(x + c2) - 1), 0)
     k_dn = ca.if_else(a <= u_min / (1 + delta), 0, _fix_level(k_dn, a, delta, u_min, ln_r))
-
-    w = ca.if_else(q_prev * u > 0, ca.fabs(q_prev), 0)   # a sign change passes through 0
-    upper = ca.if_else(w > 0, w / (1 - delta), u_min)
-    lower = w / (1 + delta)                                # 0 for the zero output
-    leaving_up = a > upper
-    leaving_down = ca.logic_and(w > 0, a <= lower)
-    new = ca.if_else(leaving_up, _level_value(k_up, delta, u_min, ln_r),
-                     ca.if_else(leaving_down, _level_value(k_dn, delta, u_min, ln_r), w))
-    return ca.sign(u) * new
+    return _level_value(k_up, delta, u_min, ln_r), _level_value(k_dn, delta, u_min, ln_r)
 
 
 def hysteresis_levels(delta, u_min, upto):

@@ -88,7 +88,7 @@ def test_hysteresis_lemma1(delta, u_min):
     u = random_input(rng, 100_000, u_min)
     q = numeric_hysteresis(u, delta, u_min)
     mu, a = np.abs(q - u), np.abs(u)
-    big = a > u_min  # eq. (10); the point |u| = u_min exactly: see the next test
+    big = a >= u_min  # eq. (10)
     # 4 ulps of slack for the divisions by (1 -+ delta) that define the bands
     assert np.all(mu[big] <= delta * a[big] * (1 + 4e-16))
     assert np.all(mu[~big] <= u_min)  # eq. (11)
@@ -106,11 +106,31 @@ def test_hysteresis_output_set(delta, u_min):
     assert np.all(q * u >= 0)  # never the wrong sign
 
 
-def test_hysteresis_at_dead_zone_edge_lemma_conflict():
-    # |u| = u_min exactly, coming from 0: output 0 (as in the paper's (9)), so
-    # (11) holds with equality but (10), stated for |u| >= u_min, fails there
-    q = numeric_hysteresis(np.array([0.0, 0.02]), 0.2, 0.02)
-    assert q[1] == 0.0 and abs(q[1] - 0.02) > 0.2 * 0.02
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_hysteresis_at_dead_zone_edge(delta, u_min):
+    # |u| = u_min exactly, coming from 0: the zero band is [0, u_min), so the
+    # output is u_min and Lemma 1's (10) (|u| >= u_min) holds there too. With
+    # SPEC's closed band [0, u_min] (and the paper's (9)) it would be 0, and
+    # |q - u| = u_min > delta u_min.
+    q = numeric_hysteresis(np.array([0.0, u_min, -u_min, np.nextafter(u_min, 0)]), delta, u_min)
+    assert q[1] == pytest.approx(u_min, rel=1e-15) and q[2] == pytest.approx(-u_min, rel=1e-15)
+    assert q[3] == 0.0  # sign change passes through 0; just below u_min it stays there
+
+
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_hysteresis_branches_bracket_the_state_machine(delta, u_min):
+    import casadi as ca
+    from auvsym.quantizers import hysteresis_branches
+    u = ca.SX.sym("u")
+    f = ca.Function("b", [u], list(hysteresis_branches(u, delta, u_min)))
+    rng = np.random.default_rng(8)
+    x = random_input(rng, 20_000, u_min)
+    q = numeric_hysteresis(x, delta, u_min)
+    lo, hi = (np.array(o).ravel() for o in f.map(x.size)(x))
+    # every output of the state machine is one of the two branches
+    assert np.all((q == lo) | (q == hi))
+    assert np.all(np.abs(lo) <= np.abs(hi))
+    assert np.any(lo != hi)
 
 
 @pytest.mark.parametrize("delta,u_min", HYST_PARAMS)

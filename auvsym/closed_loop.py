@@ -1,0 +1,199 @@
+"""The closed loop of the whole fleet, symbolically (SPEC sections 6 and 10).
+
+For a scenario, `FleetClosedLoop` builds, as CasADi SX expressions of the
+fleet state ``x`` (agent after agent, ``[eta_i(6), nu_i(6)]``) and time ``t``:
+
+* the errors ``e1_i`` (12), ``e2_i`` (13) and edge differences ``e_cc``;
+* the consensus inputs ``sum_j a_ij Q(e1i - e1j)`` (eq. 23) from quantized
+  relative measurements, and their rates;
+* each agent's controller output (the agent's ``controller_function``, the
+  Function that is exported to C, called on these expressions);
+* the plant right-hand side ``x_dot`` for a given applied force.
+
+The verification builds its Lyapunov derivatives on these expressions and the
+simulation its step function, so both use one definition.
+"""
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from .control_law import controller_function
+from .kinematics import J, rotation
+from .quantizers import log_quantize
+
+__all__ = ["FleetClosedLoop"]
+
+
+class FleetClosedLoop:
+    """Symbolic closed loop of a scenario's fleet.
+
+    Parameters
+    ----------
+    scenario : auvsym.scenario.Scenario
+    controller : callable, optional
+        ``vehicle -> ca.Function`` with the interface of SPEC section 6
+        (default `controller_function`). Tests pass broken ones.
+    quantize : callable, optional
+        ``u -> Q(u)`` on SX (default: the scenario's measurement quantizer,
+        or the identity for kind ``"none"``).
+    """
+
+    def __init__(self, scenario, controller=None, quantize=None):
+        self.scenario = scenario
+        self.n = scenario.n
+        self.graph = scenario.graph
+        make = controller or controller_function
+        self.controllers = [make(a.model) for a in scenario.agents]
+        if quantize is None:
+            m = scenario.measurement
+            quantize = ((lambda u: log_quantize(u, m.sigma, m.u0)) if m.kind == "logarithmic"
+                        else (lambda u: u))
+        self.quantize = quantize
+        self.quantized = scenario.measurement.kind == "logarithmic"
+        self.gains = ca.DM(scenario.gains_vector())
+        self.offsets = [ca.DM(a.offset) for a in scenario.agents]
+        self.x = ca.SX.sym("x", 12 * self.n)
+        self.t = ca.SX.sym("t")
+
+    # ----- structure ---------------------------------------------------------
+    def split(self, x):
+        """``[(eta_i, nu_i), ...]`` views of a fleet state."""
+        return [(x[12 * i:12 * i + 6], x[12 * i + 6:12 * i + 12]) for i in range(self.n)]
+
+    def reference(self, t):
+        """``(ref, att_ref)`` at time ``t`` (9 each)."""
+        return self.scenario.reference.function(t)
+
+    # ----- errors and consensus ---------------------------------------------
+    def errors(self, x, t, ref=None, att=None):
+        """``(e1, e2)``: lists of the agents' position and attitude errors."""
+        if ref is None:
+            ref, att = self.reference(t)
+        parts = self.split(x)
+        e1 = [eta[0:3] - ref[0:3] - d for (eta, _), d in zip(parts, self.offsets)]
+        e2 = [eta[3:6] - att[0:3] for eta, _ in parts]
+        return e1, e2
+
+    def e_cc(self, e1):
+        """Edge differences ``(B^T kron I3) e1``, shape (3 m,)."""
+        B = self.graph.incidence
+        return ca.vertcat(*[sum((B[i, k] * e1[i] for i in range(self.n) if B[i, k] != 0), ca.SX.zeros(3))
+                            for k in range(B.shape[1])])
+
+    def consensus(self, e1, e1_dot=None, noise=None):
+        """The consensus inputs ``sum_j a_ij Q(e1i - e1j)`` and their rates.
+
+        Parameters
+        ----------
+        e1 : list of SX (3,)
+        e1_dot : list of SX (3,), optional
+            Needed for the rate when the measurements are not quantized.
+        noise : list of SX (3,) per directed edge ``(i, j)`` in neighbour
+            order, optional: additive measurement noise on ``e1i - e1j``.
+
+        Returns
+        -------
+        c, c_rate : lists of SX (3,)
+            ``c_rate`` is 0 under the logarithmic quantizer (piecewise
+            constant), ``sum_j a_ij (e1i_dot - e1j_dot)`` otherwise.
+        """
+        c, rate = [], []
+        for i in range(self.n):
+            ci, ri = ca.SX.zeros(3), ca.SX.zeros(3)
+            for m, (j, a) in enumerate(self.graph.neighbors(i)):
+                rel = e1[i] - e1[j]
+                if noise is not None:
+                    rel = rel + noise[i][m]
+                ci += a * self.quantize(rel)
+                if not self.quantized and e1_dot is not None:
+                    ri += a * (e1_dot[i] - e1_dot[j])
+            c.append(ci)
+            rate.append(ri)
+        return c, rate
+
+    def e1_dot(self, x, t):
+        """``e1_i_dot = R_i nu1_i - eta1d_dot`` (exact, from the kinematics)."""
+        ref, _ = self.reference(t)
+        return [ca.mtimes(rotation(eta[3:6]), nu[0:3]) - ref[3:6] for eta, nu in self.split(x)]
+
+    # ----- control and plant ----------------------------------------------------
+    def control(self, x, t, c=None, c_rate=None, refs=None):
+        """Each agent's controller on the fleet state.
+
+        Parameters
+        ----------
+        c, c_rate : lists of SX (3,), optional
+            Consensus inputs (default: `consensus` of the state).
+        refs : list of SX (9,), optional
+            Per-agent reference estimates (distributed observers); default
+            the true reference.
+
+        Returns
+        -------
+        dict of lists: ``tau``, ``e_v``, ``alpha`` (6 each per agent).
+        """
+        ref, att = self.reference(t)
+        if c is None:
+            e1, _ = self.errors(x, t)
+            c, c_rate = self.consensus(e1, self.e1_dot(x, t))
+        out = {"tau": [], "e_v": [], "alpha": []}
+        for i, ((eta, nu), f) in enumerate(zip(self.split(x), self.controllers)):
+            r = ref if refs is None else refs[i]
+            tau, e_v, alpha = f(eta, nu, c[i], c_rate[i], r, att, self.offsets[i], self.gains)
+            out["tau"].append(tau)
+            out["e_v"].append(e_v)
+            out["alpha"].append(alpha)
+        return out
+
+    def plant(self, x, force):
+        """Right-hand side of eqs. (1) and (3) for the fleet.
+
+        Parameters
+        ----------
+        force : list of SX (6,) or SX (6 n,)
+            Applied generalized force per agent (``q(tau)`` + disturbance).
+        """
+        if not isinstance(force, list):
+            force = [force[6 * i:6 * i + 6] for i in range(self.n)]
+        out = []
+        for (eta, nu), agent, f in zip(self.split(x), self.scenario.agents, force):
+            out += [ca.mtimes(J(eta), nu), agent.model.nu_dot(eta, nu, f)]
+        return ca.vertcat(*out)
+
+    # ----- conveniences ---------------------------------------------------------
+    @functools.cached_property
+    def initial_state(self):
+        """``x(0)`` from the agents' ``eta0``, ``nu0``, shape (12 n,)."""
+        return np.concatenate([np.r_[a.eta0, a.nu0] for a in self.scenario.agents])
+
+    def state_from_errors(self, e1, e2, e_v, t):
+        """The fleet state with given errors at time ``t`` (for samplers).
+
+        ``eta1_i = eta1d + d_i + e1_i``, ``eta2_i = eta2d + e2_i`` and
+        ``nu_i = alpha_i + e_v_i``, where ``alpha_i`` (independent of nu)
+        uses the consensus of those errors.
+
+        Parameters
+        ----------
+        e1, e2 : SX (3 n,)
+        e_v : SX (6 n,)
+        t : SX
+
+        Returns
+        -------
+        x : SX (12 n,)
+        """
+        ref, att = self.reference(t)
+        eta = [ca.vertcat(ref[0:3] + self.offsets[i] + e1[3 * i:3 * i + 3], att[0:3] + e2[3 * i:3 * i + 3])
+               for i in range(self.n)]
+        e1_list = [e1[3 * i:3 * i + 3] for i in range(self.n)]
+        # alpha does not depend on nu: evaluate it with nu = 0
+        x0 = ca.vertcat(*[ca.vertcat(eta[i], ca.SX.zeros(6)) for i in range(self.n)])
+        # consensus rate of the unquantized loop needs e1_dot, which needs nu:
+        # alpha depends on the rate only through alpha_dot, not alpha itself
+        c, _ = self.consensus(e1_list)
+        zero = [ca.SX.zeros(3)] * self.n
+        alpha = self.control(x0, t, c, zero)["alpha"]
+        return ca.vertcat(*[ca.vertcat(eta[i], alpha[i] + e_v[6 * i:6 * i + 6]) for i in range(self.n)])

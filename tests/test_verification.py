@@ -1,0 +1,305 @@
+"""Issue 3: the claims ledger -- verdicts on the built-in scenarios, and every
+check shown able to fail on a deliberately broken input."""
+
+import json
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from auvsym.cli import main
+from auvsym.closed_loop import FleetClosedLoop
+from auvsym.control_law import controller_function, controller_symbols, INPUTS, OUTPUTS
+from auvsym.quantizers import hysteresis_step, log_quantize
+from auvsym.scenario import InputQuantizer, MeasurementQuantizer, SimulationSettings, load_scenario
+from verification import control_claims, properties, quantizer_claims, theorem1
+from verification.lyapunov import lyapunov_checks
+from verification.sampling_period import SampledLinearization, check_sampling_period
+
+N = 3000  # samples for the break tests: enough to hit each failure many times
+
+
+@pytest.fixture(scope="module")
+def paper_json(capsys_module):
+    return capsys_module("paper")
+
+
+@pytest.fixture(scope="module")
+def capsys_module():
+    import contextlib
+    import io
+    cache = {}
+
+    def run(name):
+        if name not in cache:
+            out, err = io.StringIO(), io.StringIO()
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                code = main(["verify", name, "--json"])
+            cache[name] = (code, json.loads(out.getvalue()))
+        return cache[name]
+    return run
+
+
+def by_id(ledger_json):
+    return {c["id"]: c for c in ledger_json["checks"]}
+
+
+def test_paper_verdicts(paper_json):
+    code, d = paper_json
+    assert code == 1
+    assert d["admissible"] is False
+    assert d["lambda_2"] == pytest.approx(1) and d["lambda_max"] == pytest.approx(3)
+    assert d["sigma_max"] == pytest.approx(0.5) and d["sigma_max_literal"] == pytest.approx(1 / 6)
+    checks = by_id(d)
+    for cid in ("P2-printed", "eq8-printed"):
+        assert checks[cid]["holds"] is False and checks[cid]["counterexample"]
+        assert checks[cid]["violations"] > 0
+    for cid in ("P1", "P2", "P3", "log-sector", "lemma1", "eq45", "tau-unique", "tau-residual"):
+        assert checks[cid]["holds"] is True, (cid, checks[cid]["detail"])
+    assert checks["eq28"]["holds"] is False and checks["eq28-literal"]["holds"] is False
+
+
+def test_paper_json_has_spec_fields(paper_json):
+    _, d = paper_json
+    for key in ("scenario", "admissible", "lambda_2", "lambda_max", "sigma", "sigma_max",
+                "sigma_max_literal", "delta", "l", "beta", "kappa", "bounds", "checks"):
+        assert key in d
+    for c in d["checks"]:
+        assert {"id", "holds", "samples", "violations", "worst", "detail"} <= set(c)
+    assert {c["id"] for c in d["checks"]} >= {"P1", "P2-printed", "P2", "P3", "eq8-printed", "log-sector",
+                                              "lemma1", "eq45", "eq28", "eq28-literal", "tau-unique",
+                                              "tau-residual", "eq30", "eq34", "eq54", "remark4",
+                                              "sampling-period", "node-V"}
+
+
+def test_admissible_scenario(capsys_module):
+    code, d = capsys_module("paper-admissible")
+    assert d["admissible"] is True and d["sigma"] == 0.4
+    assert d["l"] == pytest.approx(-0.3) and d["bounds_applicable"] is True
+    assert d["bounds"]["e_cc"] == pytest.approx(np.sqrt(2 * d["kappa"] / d["beta"]))
+    # exit 1 iff a corrected or as-stated claim fails (on this scenario, eq30 does)
+    assert code == (1 if d["failed"] else 0)
+
+
+def test_theorem_constants(paper):
+    th = theorem1(paper)
+    assert th.l == pytest.approx(-(0.5 + 1) + 0.8 * 3)
+    # kappa of (51): 0.2785 eps (6 n tau_min) + 6 * 0.2785 delta eps n
+    assert th.kappa == pytest.approx(0.2785 * 0.05 * 6 * 3 * 0.02 + 6 * 0.2785 * 0.2 * 0.05 * 3)
+    assert th.beta == pytest.approx(min(2 * 0.9, 2 * 1.0, 2 * 1000 / th.m_bar))
+    assert not th.applicable and "eq. (28)" in th.reason
+
+
+def test_same_seed_same_ledger(capsys):
+    outs = []
+    for _ in range(2):
+        assert main(["verify", "paper-admissible", "--json", "--samples", "500", "--seed", "7"]) in (0, 1)
+        d = json.loads(capsys.readouterr().out)
+        d.pop("wall_time_s")
+        outs.append(d)
+    assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("argv", [["--samples", "0"], ["--samples", "-3"], ["--seed", "-1"],
+                                  ["--samples", "many"]])
+def test_bad_arguments_exit_2(capsys, argv):
+    assert main(["verify", "paper", *argv]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_unknown_scenario_exits_2(capsys):
+    assert main(["verify", "no-such-scenario"]) == 2
+    assert "no-such-scenario" in capsys.readouterr().err
+
+
+# ----- every sampled check can fail ----------------------------------------------
+
+def rng():
+    return np.random.default_rng(0)
+
+
+def wrap_controller(edit):
+    """A controller factory whose outputs are edited: edit(syms, tau, e_v, alpha)."""
+    def make(vehicle):
+        syms = controller_symbols()
+        tau, e_v, alpha = controller_function(vehicle)(*syms)
+        return ca.Function("broken", syms, list(edit(syms, tau, e_v, alpha)),
+                           [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
+    return make
+
+
+def test_P2_fails_for_non_skew_C(paper):
+    def C(vehicle):
+        nu = ca.SX.sym("nu", 6)
+        return ca.Function("C_bad", [nu], [vehicle.C(nu) + ca.diag(nu)])
+    r = properties.check_P2(paper, rng(), N, C=C)
+    assert not r.holds and r.violations > 0
+
+
+def test_P3_fails_for_negative_damping(paper):
+    def D(vehicle):
+        nu = ca.SX.sym("nu", 6)
+        return ca.Function("D_bad", [nu], [vehicle.D(nu) - ca.DM.eye(6) * 5])
+    r = properties.check_P3(paper, rng(), N, D=D)
+    assert not r.holds and r.counterexample["lambda_min"] < 0
+
+
+def test_log_sector_fails_for_a_wrong_level(paper):
+    m = paper.measurement
+    bad = lambda u: ca.if_else(ca.fabs(u) > 1, 1.9, 1) * log_quantize(u, m.sigma, m.u0)
+    r = quantizer_claims.check_log_sector(paper, rng(), N, quantize=bad)
+    assert not r.holds and abs(r.counterexample["u"]) > 1
+
+
+def test_eq8_printed_can_hold(paper):
+    r = quantizer_claims.check_eq8_printed(paper, rng(), N, quantize=lambda u: u)
+    assert r.holds  # Q = identity meets |Q - u| <= sigma/2: the check is not rigged to fail
+
+
+def test_lemma1_fails_for_a_wrong_level(paper):
+    inp = paper.input
+    bad = lambda u, q: 1.5 * hysteresis_step(u, q, inp.delta, inp.u_min)
+    r = quantizer_claims.check_lemma1(paper, rng(), N, step=bad)
+    assert not r.holds and r.violations > 0
+
+
+def test_lemma1_fails_for_spec_closed_zero_band(paper):
+    # the SPEC's [0, u_min] zero band: output 0 at |u| = u_min from 0; the
+    # sampler probes that point, so the check finds it
+    inp = paper.input
+
+    def closed(u, q):
+        out = hysteresis_step(u, q, inp.delta, inp.u_min)
+        return ca.if_else(ca.logic_and(ca.fabs(u) == inp.u_min, q == 0), 0, out)
+    r = quantizer_claims.check_lemma1(paper, rng(), N, step=closed)
+    assert not r.holds and abs(r.counterexample["u"]) == inp.u_min
+
+
+def test_eq45_fails_for_a_too_small_constant():
+    assert control_claims.check_eq45(rng(), N).holds
+    assert not control_claims.check_eq45(rng(), N, constant=0.27).holds
+
+
+def test_tau_residual_fails_with_too_few_iterations(paper):
+    r = control_claims.check_tau_residual(paper, rng(), N, iterations=1)
+    assert not r.holds and r.counterexample["residual"] > 1e-12
+
+
+def unquantized(scenario):
+    return scenario.with_changes(measurement=MeasurementQuantizer("none", 0.0, 0.01),
+                                 input=InputQuantizer("none", 0.0, 0.02))
+
+
+def test_eq30_holds_without_quantizer_and_fails_with_wrong_l(paper):
+    sc = unquantized(paper)
+    th = theorem1(sc)
+    ok = lyapunov_checks(sc, th, rng(), N)[0]
+    assert ok.id == "eq30" and ok.holds, ok.detail
+    bad = lyapunov_checks(sc, th, rng(), N, l=th.l - 2.0)[0]
+    assert not bad.holds and bad.violations > 0
+
+
+def test_eq34_fails_for_wrong_sign_of_alpha_v2(paper):
+    edit = lambda s, tau, e_v, a: (tau, s[1] - ca.vertcat(a[0:3], -a[3:6]), ca.vertcat(a[0:3], -a[3:6]))
+    r = lyapunov_checks(paper, theorem1(paper), rng(), N, controller=wrap_controller(edit))[1]
+    assert r.id == "eq34" and not r.holds
+
+
+def admissible():
+    return load_scenario("paper-admissible")
+
+
+def test_eq54_fails_for_inflated_beta_or_no_kappa():
+    sc = admissible()
+    good = lyapunov_checks(sc, theorem1(sc), rng(), N)[2]
+    assert good.id == "eq54" and good.holds, good.detail
+    bad = lyapunov_checks(sc, theorem1(sc, beta=100 * theorem1(sc).beta, kappa=0.0), rng(), N)[2]
+    assert not bad.holds and bad.violations > 0
+
+
+def test_eq54_fails_for_wrong_sign_of_tau():
+    sc = admissible()
+    edit = lambda s, tau, e_v, a: (-tau, e_v, a)
+    r = lyapunov_checks(sc, theorem1(sc), rng(), N, controller=wrap_controller(edit))[2]
+    assert not r.holds and r.violations > N / 10
+
+
+def test_node_V_fails_for_a_non_dissipative_quantizer(paper):
+    m = paper.measurement
+    r = lyapunov_checks(paper, theorem1(paper), rng(), N,
+                        quantize=lambda u: -log_quantize(u, m.sigma, m.u0))[3]
+    assert r.id == "node-V" and not r.holds
+
+
+def test_remark4_fails_for_unbounded_tau(paper):
+    assert not quantizer_claims.check_remark4(paper, [np.inf] * 6, "test").holds
+
+
+def test_sampling_period_fails_for_long_dt(paper):
+    slow = paper.with_changes(simulation=SimulationSettings(60.0, 1e-3, "rk"))
+    r = check_sampling_period(slow)
+    assert not r.holds and r.counterexample["spectral_radius"] > 1
+
+
+# ----- sampling-period against a direct simulation --------------------------------
+
+@pytest.fixture(scope="module")
+def linearization():
+    sc = unquantized(load_scenario("paper"))
+    lin = SampledLinearization.of(sc)
+    return sc, lin, lin.largest_stable_dt()
+
+
+def sampled_loop(sc, dt):
+    """One step of the nonlinear sampled-data loop (ZOH): x_k -> x_{k+1}, |e_v|."""
+    loop = FleetClosedLoop(sc)
+    x, t, q = loop.x, loop.t, ca.SX.sym("q", 6 * sc.n)
+    F = ca.integrator("F", "rk", {"x": x, "p": q, "ode": loop.plant(x, q)}, 0.0, dt,
+                      {"number_of_finite_elements": 8})
+    ctrl = loop.control(x, t)
+    tau, ev = ca.vertcat(*ctrl["tau"]), ca.norm_2(ca.vertcat(*ctrl["e_v"]))
+    return ca.Function("step", [x, t], [F(x0=x, p=tau)["xf"], ev])
+
+
+def test_sampling_period_decay_below_dt_max(linearization):
+    # at 0.5 dt_max a perturbation of the sampled loop dies out: compare the
+    # velocity errors of a perturbed run with the nominal one (the nominal keeps
+    # an O(dt) ZOH error of its own). The slowest velocity loops are sway and
+    # heave, k_ev / M22 = 1000 / 60.5 ~ 16.5 1/s: over 2000 steps (0.30 s) the
+    # predicted decay is e^-4.96 = 7e-3; we ask for 1e-2 and a monotone decay
+    sc, lin, dt_max = linearization
+    assert 1e-4 < dt_max < 1e-3
+    h = 0.5 * dt_max
+    step = sampled_loop(sc, h)
+    z = ca.SX.sym("z", lin.x0.size + 1)
+    xn, ev = step(z[:-1], z[-1])
+    loop = FleetClosedLoop(sc)
+    e_v = ca.vertcat(*loop.control(z[:-1], z[-1])["e_v"])
+    run = ca.Function("run", [z], [ca.vertcat(xn, z[-1] + h), e_v]).mapaccum("runs", 2000, [0], [0])
+    xp = lin.x0.copy()
+    xp[6:12] += 1e-3
+    _, ev_n = run(np.r_[lin.x0, 0.0])
+    _, ev_p = run(np.r_[xp, 0.0])
+    diff = np.linalg.norm(np.array(ev_p) - np.array(ev_n), axis=0)
+    assert np.isfinite(diff).all()
+    checkpoints = diff[[0, 250, 500, 1000, 1500, 1999]]
+    assert np.all(np.diff(checkpoints) < 0), checkpoints
+    assert diff[-1] < 1e-2 * diff[0], (diff[0], diff[-1])
+
+
+def test_sampling_period_growth_above_dt_max(linearization):
+    sc, lin, dt_max = linearization
+    step = sampled_loop(sc, 2.0 * dt_max)
+    x = lin.x0.copy()
+    x[6:12] += 1e-6
+    ev0 = None
+    for k in range(400):
+        x_next, ev = step(x, k * 2.0 * dt_max)
+        ev = float(ev)
+        ev0 = ev if ev0 is None else ev0
+        if not np.isfinite(ev) or ev > 1e4 * ev0:
+            break
+        x = np.array(x_next).ravel()
+    assert ev > 1e4 * ev0 or not np.isfinite(ev)
+    assert k < 399  # it diverged within the horizon

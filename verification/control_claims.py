@@ -1,0 +1,112 @@
+"""Claims about the gains and the control law: eq. (28), eq. (45), the
+uniqueness and the accuracy of tau in eq. (49)."""
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from auvsym.control_law import DELTA_MAX, X_STAR, control_law, controller_symbols
+
+from .results import CheckResult
+from .samplers import log_uniform, random_direction, signed_log_uniform
+from .theorem import TANH_CONSTANT, TANH_CONSTANT_EXACT
+
+__all__ = ["check_eq28", "check_eq28_literal", "check_eq45", "check_tau_unique",
+           "check_tau_residual"]
+
+#: Largest admissible relative residual of eq. (49) (SPEC section 6).
+TAU_RTOL = 1e-12
+
+
+def check_eq28(th):
+    """Eq. (28) with the algebraic connectivity: ``sigma < (k_e1 + lambda_2)/lambda_max``."""
+    holds = th.sigma < th.sigma_max
+    return CheckResult(
+        "eq28", "eq. (28) (corrected, lambda_2 for lambda_min): sigma < (k_e1 + lambda_2(L)) / lambda_max(L)",
+        "corrected", "exact", holds, 0, int(not holds), th.sigma_max - th.sigma,
+        None if holds else {"sigma": th.sigma, "sigma_max": th.sigma_max, "l": th.l},
+        f"lambda_2 = {th.lambda_2:.6g}, lambda_max = {th.lambda_max:.6g}: sigma_max = {th.sigma_max:.6g}, "
+        f"sigma = {th.sigma:g}, l = {th.l:.6g} ({'< 0' if th.l < 0 else '>= 0: Theorem 1 does not apply'})")
+
+
+def check_eq28_literal(th):
+    """Eq. (28) as printed, with ``lambda_min(L) = 0``: ``sigma < k_e1/lambda_max``."""
+    holds = th.sigma < th.sigma_max_literal
+    return CheckResult(
+        "eq28-literal", "eq. (28) as printed: sigma < (k_e1 + lambda_min(L)) / lambda_max(L), lambda_min(L) = 0",
+        "printed", "exact", holds, 0, int(not holds), th.sigma_max_literal - th.sigma,
+        None if holds else {"sigma": th.sigma, "sigma_max_literal": th.sigma_max_literal},
+        f"lambda_min(L) = 0 for every graph, so the literal bound is k_e1/lambda_max = "
+        f"{th.sigma_max_literal:.6g}; sigma = {th.sigma:g}")
+
+
+def check_eq45(rng, samples, constant=TANH_CONSTANT):
+    """Eq. (45): ``0 <= |rho| - rho tanh(rho/eps) <= constant * eps``.
+
+    Exact part: ``max_x |x| - x tanh x = W(1/e)`` (found numerically and
+    compared with the Lambert W value); sampled part over rho, eps.
+    """
+    res = minimize_scalar(lambda x: -(x - x * np.tanh(x)), bounds=(0, 10), method="bounded",
+                          options={"xatol": 1e-12})
+    found = -res.fun
+    rho = signed_log_uniform(rng, 1e-6, 1e3, samples)
+    eps = log_uniform(rng, 1e-4, 1e2, samples)
+    gap = np.abs(rho) - rho * np.tanh(rho / eps)
+    margin = np.minimum(constant * eps - gap, gap + 1e-15 * np.abs(rho))
+    k = int(np.argmin(margin / eps))
+    holds = bool(margin.min() >= 0) and found <= constant
+    return CheckResult(
+        "eq45", f"eq. (45): 0 <= |rho| - rho tanh(rho/eps) <= {constant} eps",
+        "paper", "exact", holds, samples, int((margin < 0).sum()) + int(found > constant),
+        float(constant - TANH_CONSTANT_EXACT),
+        None if holds else {"rho": float(rho[k]), "eps": float(eps[k]), "gap": float(gap[k])},
+        f"max_x |x| - x tanh x = {found:.10f} (numeric) = W(1/e) = {TANH_CONSTANT_EXACT:.10f}; "
+        f"{constant} is it rounded {'up' if constant >= TANH_CONSTANT_EXACT else 'DOWN'}")
+
+
+def check_tau_unique(scenario):
+    """Eq. (49) has a unique solution iff ``delta < 1/x*`` (``x* tanh x* = 1``)."""
+    delta = scenario.delta
+    holds = delta < DELTA_MAX
+    return CheckResult(
+        "tau-unique", "eq. (49) (tau on both sides) has a unique solution: delta < 1/x* = 0.833557",
+        "beyond", "exact", holds, 0, int(not holds), DELTA_MAX - delta,
+        None if holds else {"delta": delta},
+        f"tau_k (1 + delta tanh(e_vk tau_k/eps)) is strictly increasing in tau_k iff "
+        f"delta x* < 1, x* = {X_STAR:.8f}; delta = {delta:g}")
+
+
+def check_tau_residual(scenario, rng, samples, iterations=None):
+    """The exported tau solves eq. (49) with relative residual <= 1e-12 on samples.
+
+    Inputs are spread over decades (states, references, consensus) with the
+    scenario's gains; ``iterations`` overrides the Newton count (tests).
+    """
+    vehicle = scenario.agents[0].model
+    syms = controller_symbols()
+    kw = {} if iterations is None else {"iterations": iterations}
+    out = control_law(vehicle, *syms, **kw)
+    f = ca.Function("law", syms, [out["tau"], out["e_v"], out["A"]])
+    n = samples
+    def spread(rows, hi=30.0):
+        return (random_direction(rng, n, rows) * log_uniform(rng, 1e-4, hi, (n, 1))).T
+    eta = spread(6)
+    eta[3:6] = rng.uniform(-np.pi, np.pi, (3, n))
+    eta[4] = rng.uniform(-1.4, 1.4, n)
+    att = spread(9, 1.0)
+    att[1] = rng.uniform(-1.4, 1.4, n)
+    gains = np.repeat(scenario.gains_vector()[:, None], n, axis=1)
+    args = [eta, spread(6, 10.0), spread(3), spread(3), spread(9), att, spread(3), gains]
+    tau, e_v, A = (np.array(o) for o in f.map(n)(*args))
+    eps, delta = gains[3], gains[4]
+    lhs = tau * (1 + delta * np.tanh(e_v * tau / eps))
+    rel = np.abs(lhs - A) / np.maximum(np.abs(A), 1e-300)
+    k = np.unravel_index(np.argmax(rel), rel.shape)
+    holds = bool(rel.max() <= TAU_RTOL)
+    return CheckResult(
+        "tau-residual", "the exported tau solves eq. (49) with relative residual <= 1e-12",
+        "beyond", "sampled", holds, n * 6, int((rel > TAU_RTOL).sum()), float(TAU_RTOL - rel.max()),
+        None if holds else {"A": float(A[k]), "e_v": float(e_v[k]), "tau": float(tau[k]),
+                            "residual": float(rel[k])},
+        f"max relative residual {rel.max():.3g} over {n} controller evaluations x 6 channels "
+        f"(delta = {scenario.delta:g}, {iterations or 'default'} Newton iterations)")

@@ -1,0 +1,222 @@
+"""The Lyapunov inequalities of the proof, on samples of the fleet state.
+
+Each V is the exact symbolic function of the fleet state and its derivative
+is taken with ``ca.jtimes`` along the true closed loop: kinematics (1), plant
+(3) with the quantized input, the agents' controllers (the exported
+Function) and the quantized consensus. Under the logarithmic quantizer the
+consensus inputs are piecewise constant, so they enter as symbols with zero
+rate (the a.e. derivative; V3 jumps where Q switches).
+
+* ``eq30``: ``V1_dot <= 2 l V1 + sum_i sum_j Q(e1i - e1j)^T Delta_i``,
+  ``V1 = |e_cc|^2/2``, ``Delta_i = R_i e_v1i``;
+* ``eq34``: ``V2_dot <= -2 k_e2 V2 + sum_i e2i^T T^{-1} e_v2i`` (an identity);
+* ``eq54``: ``V3_dot <= -beta V3 + kappa``, worst of both hysteresis branches
+  per channel (V3_dot is affine in the applied force, so the worst
+  combination is exact);
+* ``node-V`` (beyond the paper, SPEC section 5): with ``V = sum |e1i|^2/2``
+  and ``u Q(u) >= 0``, ``V_dot <= -2 k_e1 V + sum_i e1i^T Delta_i`` for every
+  sigma in (0, 1), i.e. the quantized consensus term is dissipative.
+"""
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from auvsym.closed_loop import FleetClosedLoop
+from auvsym.kinematics import euler_T_inv, rotation
+from auvsym.quantizers import hysteresis_branches
+
+from .results import CheckResult
+from .samplers import fleet_samples
+
+__all__ = ["FleetLyapunov", "lyapunov_checks", "LYAPUNOV_RTOL"]
+
+#: A sample violates an inequality when lhs - rhs > LYAPUNOV_RTOL * scale,
+#: scale = the sum of the absolute values of its terms: the expressions are
+#: sums of ~1e4 rounded operations, so rounding is ~1e-12 of the scale; real
+#: violations are O(1) of it.
+LYAPUNOV_RTOL = 1e-9
+
+_OUT = ("x", "V1", "V1dot", "rhs30", "rhs30_exact", "scale30", "V2", "V2dot", "rhs34", "scale34",
+        "V3", "V3dot_lo", "V3dot_hi", "V3dot_worst", "rhs54", "scale54", "Vn", "Vndot", "rhsn",
+        "scalen", "deadzone")
+
+
+class FleetLyapunov:
+    """The V's of the proof and their derivatives as one mapped CasADi Function.
+
+    Parameters
+    ----------
+    scenario : auvsym.scenario.Scenario
+    theorem : verification.theorem.Theorem1
+        Supplies ``l``, ``beta``, ``kappa``.
+    controller, quantize :
+        Passed to `FleetClosedLoop` (tests inject broken ones).
+    l : float, optional
+        Override of ``l`` in eq. (30) (tests).
+    """
+
+    def __init__(self, scenario, theorem, controller=None, quantize=None, l=None):
+        self.scenario, self.theorem = scenario, theorem
+        self.loop = FleetClosedLoop(scenario, controller, quantize)
+        self.l = theorem.l if l is None else l
+
+    @functools.cached_property
+    def function(self):
+        """``ca.Function`` ``(e1, e2, e_v, t) -> (x, V1, V1dot, ...)`` for one sample."""
+        loop, sc, n = self.loop, self.scenario, self.scenario.n
+        x, t = loop.x, loop.t
+        c_sym = [ca.SX.sym(f"c{i}", 3) for i in range(n)]
+        e1, e2 = loop.errors(x, t)
+        ecc = loop.e_cc(e1)
+        V1 = 0.5 * ca.dot(ecc, ecc)
+        V2 = 0.5 * sum(ca.dot(e, e) for e in e2)
+        Vn = 0.5 * sum(ca.dot(e, e) for e in e1)
+        c_val, c_rate_true = loop.consensus(e1, loop.e1_dot(x, t))
+        c_rate = [ca.SX.zeros(3)] * n if loop.quantized else c_rate_true
+        ctrl = loop.control(x, t, c_sym, c_rate)
+        e_v, tau = ctrl["e_v"], ctrl["tau"]
+        V3 = V1 + V2 + 0.5 * sum(ca.dot(ev, ca.mtimes(ca.DM(a.model.M), ev))
+                                 for ev, a in zip(e_v, sc.agents))
+        q = ca.SX.sym("q", 6 * n)
+        xdot = loop.plant(x, q)
+        xt, xtdot = ca.vertcat(x, t), ca.vertcat(xdot, 1)
+        z, zdot = ca.vertcat(x, t, *c_sym), ca.vertcat(xdot, 1, *c_rate)
+        V1dot = ca.jtimes(V1, xt, xtdot)
+        V2dot = ca.jtimes(V2, xt, xtdot)
+        Vndot = ca.jtimes(Vn, xt, xtdot)
+        V3dot_q = ca.jtimes(V3, z, zdot)
+        grad = ca.jacobian(V3dot_q, q).T
+        V3dot_0 = ca.substitute(V3dot_q, q, ca.DM.zeros(6 * n))
+        tau_all = ca.vertcat(*tau)
+        if sc.input.kind == "hysteresis":
+            lo, hi = hysteresis_branches(tau_all, sc.input.delta, sc.input.u_min)
+        else:
+            lo = hi = tau_all
+        V3dot_lo, V3dot_hi = V3dot_0 + ca.dot(grad, lo), V3dot_0 + ca.dot(grad, hi)
+        V3dot_worst = V3dot_0 + ca.sum1(ca.fmax(grad * lo, grad * hi))
+
+        parts = loop.split(x)
+        R = [rotation(eta[3:6]) for eta, _ in parts]
+        delta_i = [ca.mtimes(R[i], e_v[i][0:3]) for i in range(n)]
+        grad_V1 = [sum((a * (e1[i] - e1[j]) for j, a in sc.graph.neighbors(i)), ca.SX.zeros(3))
+                   for i in range(n)]
+        cross_q = sum(ca.dot(c_sym[i], delta_i[i]) for i in range(n))
+        cross_exact = sum(ca.dot(grad_V1[i], delta_i[i]) for i in range(n))
+        rhs30 = 2 * self.l * V1 + cross_q
+        rhs30_exact = 2 * self.l * V1 + cross_exact
+        cross34 = sum(ca.dot(e2[i], ca.mtimes(euler_T_inv(parts[i][0][3:6]), e_v[i][3:6])) for i in range(n))
+        rhs34 = -2 * sc.gains.k_e2 * V2 + cross34
+        th = self.theorem
+        rhs54 = -th.beta * V3 + th.kappa
+        crossn = sum(ca.dot(e1[i], delta_i[i]) for i in range(n))
+        rhsn = -2 * sc.gains.k_e1 * Vn + crossn
+
+        scale30 = ca.fabs(V1dot) + ca.fabs(2 * self.l * V1) + ca.fabs(cross_q)
+        scale34 = ca.fabs(V2dot) + ca.fabs(2 * sc.gains.k_e2 * V2) + ca.fabs(cross34)
+        scale54 = (ca.fabs(V3dot_worst) + th.beta * V3 + th.kappa + ca.fabs(V1dot) + ca.fabs(V2dot)
+                   + ca.sum1(ca.fabs(grad) * (ca.fabs(tau_all) + ca.fabs(hi))))
+        scalen = ca.fabs(Vndot) + ca.fabs(2 * sc.gains.k_e1 * Vn) + ca.fabs(crossn)
+        if loop.quantized:
+            m = sc.measurement
+            rel = [e1[i] - e1[j] for i in range(n) for j, _ in sc.graph.neighbors(i) if i < j]
+            deadzone = sum(ca.sum1(ca.fabs(r) < m.u0 / (1 + m.sigma)) for r in rel) if rel else ca.SX(0)
+        else:
+            deadzone = ca.SX(0)
+
+        outs = [x, V1, V1dot, rhs30, rhs30_exact, scale30, V2, V2dot, rhs34, scale34, V3, V3dot_lo,
+                V3dot_hi, V3dot_worst, rhs54, scale54, Vn, Vndot, rhsn, scalen, deadzone]
+        inner = ca.Function("lyap_state", [x, t, ca.vertcat(*c_sym)], outs)
+        E1, E2, EV = ca.SX.sym("e1", 3 * n), ca.SX.sym("e2", 3 * n), ca.SX.sym("e_v", 6 * n)
+        ts = ca.SX.sym("t")
+        xs = loop.state_from_errors(E1, E2, EV, ts)
+        e1s, _ = loop.errors(xs, ts)
+        cs, _ = loop.consensus(e1s)
+        res = inner(xs, ts, ca.vertcat(*cs))
+        return ca.Function("fleet_lyapunov", [E1, E2, EV, ts], res, ["e1", "e2", "e_v", "t"], list(_OUT))
+
+    def evaluate(self, samples):
+        """Evaluate on a dict of sample arrays (see `fleet_samples`).
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            Each output of `function`, one row per sample.
+        """
+        size = samples["t"].size
+        f = self.function.map(size, "thread", 2)
+        out = f(samples["e1"].T, samples["e2"].T, samples["e_v"].T, samples["t"].reshape(1, -1))
+        return {k: np.array(v).T.squeeze() if k != "x" else np.array(v).T for k, v in zip(_OUT, out)}
+
+
+def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail, extra=None):
+    margin = rhs - lhs
+    bad = margin < -LYAPUNOV_RTOL * scale
+    rel = margin / np.maximum(scale, 1e-300)
+    k = int(np.argmin(rel))
+    cex = None
+    if bad.any():
+        cex = {"t": float(samples["t"][k]), "e1": samples["e1"][k], "e2": samples["e2"][k],
+               "e_v": samples["e_v"][k], "x": values["x"][k], "lhs": float(lhs[k]), "rhs": float(rhs[k])}
+        if extra:
+            cex.update({name: float(arr[k]) for name, arr in extra.items()})
+    return CheckResult(check_id, claim, reading, "sampled", not bad.any(), int(lhs.size), int(bad.sum()),
+                       float(margin[k]), cex, detail(bad, k))
+
+
+def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=None, l=None):
+    """eq30, eq34, eq54 and node-V on `samples` fleet samples.
+
+    Returns
+    -------
+    list of CheckResult
+    """
+    fl = FleetLyapunov(scenario, theorem, controller, quantize, l)
+    s = fleet_samples(rng, scenario, samples)
+    v = fl.evaluate(s)
+    on_manifold = np.all(s["e_v"] == 0, axis=1)
+    dz = v["deadzone"] > 0
+    l_used = fl.l
+
+    def d30(bad, k):
+        exact_bad = (v["rhs30_exact"] - v["V1dot"]) < -LYAPUNOV_RTOL * v["scale30"]
+        return (f"{bad.sum()} of {bad.size} samples violate it ({(bad & on_manifold).sum()} with e_v = 0, "
+                f"{(bad & dz).sum()} with a relative error in the dead zone). The exact V1_dot has the "
+                f"cross term sum_j a_ij (e1i - e1j)^T Delta_i (unquantized), the paper writes "
+                f"Q(e1i - e1j): with the exact cross term {exact_bad.sum()} violations remain "
+                f"({(exact_bad & dz).sum()} of them with a relative error in the dead zone, where "
+                f"|Q(u) - u| = |u| > sigma |u|). l = {l_used:.6g}")
+
+    def d34(bad, k):
+        return (f"V2_dot = -2 k_e2 V2 + sum e2^T T^-1 e_v2 holds as an identity; max |lhs - rhs| / scale "
+                f"= {np.max(np.abs(v['rhs34'] - v['V2dot']) / np.maximum(v['scale34'], 1e-300)):.2g}")
+
+    lo_bad = (v["rhs54"] - v["V3dot_lo"]) < -LYAPUNOV_RTOL * v["scale54"]
+    hi_bad = (v["rhs54"] - v["V3dot_hi"]) < -LYAPUNOV_RTOL * v["scale54"]
+
+    def d54(bad, k):
+        why = "" if theorem.applicable else f" Theorem 1's premise fails: {theorem.reason}."
+        return (f"beta = {theorem.beta:.6g}, kappa = {theorem.kappa:.6g}: {bad.sum()} of {bad.size} samples "
+                f"violate it in the worst hysteresis branch ({lo_bad.sum()} with every channel on its lower "
+                f"branch, {hi_bad.sum()} on its upper; {(bad & on_manifold).sum()} with e_v = 0, "
+                f"{(bad & dz).sum()} with a relative error in the dead zone).{why}")
+
+    def dn(bad, k):
+        return (f"V = sum |e1i|^2 / 2: the quantized consensus term -sum_i e1i^T sum_j a_ij Q(e1i - e1j) "
+                f"<= 0 for any sigma in (0, 1) since u Q(u) >= 0 and Q is odd (sigma = {scenario.sigma:g}); "
+                f"{bad.sum()} violations")
+
+    return [
+        _verdict("eq30", "eq. (30): V1_dot <= 2 l V1 + sum_i sum_j Q(e1i - e1j)^T Delta_i, V1 = |e_cc|^2/2 "
+                 "(l with lambda_2)", "corrected", v["V1dot"], v["rhs30"], v["scale30"], s, v, d30,
+                 {"V1": v["V1"]}),
+        _verdict("eq34", "eq. (34): V2_dot <= -2 k_e2 V2 + sum_i e2i^T T^-1 e_v2i, V2 = sum |e2i|^2/2",
+                 "paper", v["V2dot"], v["rhs34"], v["scale34"], s, v, d34, {"V2": v["V2"]}),
+        _verdict("eq54", "eq. (54): V3_dot <= -beta V3 + kappa (beta of (55), kappa of (51)), both "
+                 "hysteresis branches", "corrected", v["V3dot_worst"], v["rhs54"], v["scale54"], s, v, d54,
+                 {"V3": v["V3"], "V3dot_lower_branch": v["V3dot_lo"], "V3dot_upper_branch": v["V3dot_hi"]}),
+        _verdict("node-V", "node-V (beyond the paper): V = sum |e1i|^2/2 has V_dot <= -2 k_e1 V + "
+                 "sum_i e1i^T Delta_i for every sigma in (0, 1)", "beyond", v["Vndot"], v["rhsn"],
+                 v["scalen"], s, v, dn, {"V": v["Vn"]}),
+    ]

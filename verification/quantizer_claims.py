@@ -1,0 +1,131 @@
+"""Claims about the quantizers: eq. (8), the true log-quantizer sector, Lemma 1,
+Remark 4 (SPEC section 4)."""
+
+import casadi as ca
+import numpy as np
+
+from auvsym.quantizers import hysteresis_levels, hysteresis_step, log_quantize
+
+from .results import CheckResult
+from .samplers import hysteresis_probe, log_quantizer_probe
+
+__all__ = ["check_eq8_printed", "check_log_sector", "check_lemma1", "check_remark4"]
+
+#: Slack for the divisions by (1 -+ sigma) that define the bands: a few ulps.
+BAND_RTOL = 4e-16
+
+
+def _evaluate(expr_of, size, *values):
+    syms = [ca.SX.sym(f"a{k}") for k in range(len(values))]
+    f = ca.Function("f", syms, [expr_of(*syms)])
+    return np.array(f.map(size)(*[np.asarray(v, dtype=float).reshape(1, -1) for v in values])).ravel()
+
+
+def _probe_log(m, rng, samples, quantize):
+    """Probe inputs of the log quantizer and the quantizer's values on them."""
+    q = quantize or (lambda u: log_quantize(u, m.sigma, m.u0))
+    u = log_quantizer_probe(rng, m.sigma, m.u0, samples)
+    return u, _evaluate(q, samples, u)
+
+
+def _not_applicable(check_id, claim, reading, why):
+    return CheckResult(check_id, claim, reading, "sampled", True, 0, 0, float("nan"), None,
+                       f"not applicable: {why}")
+
+
+def check_eq8_printed(scenario, rng, samples, quantize=None):
+    """Eq. (8) as printed: ``|Q(u) - u| <= sigma/2`` (false for large ``|u|``)."""
+    claim = "eq. (8) as printed: |Q(u) - u| <= sigma/2 for the logarithmic quantizer (7)"
+    m = scenario.measurement
+    if m.kind != "logarithmic":
+        return _not_applicable("eq8-printed", claim, "printed", "no measurement quantizer")
+    u, Q = _probe_log(m, rng, samples, quantize)
+    err = np.abs(Q - u)
+    margin = m.sigma / 2 - err
+    k = int(np.argmin(margin))
+    return CheckResult(
+        "eq8-printed", claim, "printed", "sampled", bool(margin.min() >= 0), samples,
+        int((margin < 0).sum()), float(margin[k]),
+        {"u": float(u[k]), "Q(u)": float(Q[k]), "|Q(u)-u|": float(err[k]), "sigma/2": m.sigma / 2},
+        f"|Q(u) - u| grows like sigma |u|: up to {err.max():.4g} > sigma/2 = {m.sigma / 2:g}; "
+        f"the true bound is sigma |u| outside the dead zone (log-sector)")
+
+
+def check_log_sector(scenario, rng, samples, quantize=None):
+    """The true bounds of (7): ``|Q(u) - u| <= sigma |u|`` outside the dead zone,
+    ``Q(u) = 0`` with ``|u| < u0/(1+sigma)`` inside, ``u Q(u) >= 0`` everywhere."""
+    claim = ("log-sector (corrected eq. 8): |Q(u) - u| <= sigma |u| for |u| >= u0/(1+sigma), "
+             "Q(u) = 0 below, u Q(u) >= 0")
+    m = scenario.measurement
+    if m.kind != "logarithmic":
+        return _not_applicable("log-sector", claim, "corrected", "no measurement quantizer")
+    u, Q = _probe_log(m, rng, samples, quantize)
+    a = np.abs(u)
+    outside = a >= m.u0 / (1 + m.sigma)
+    margin = np.where(outside, m.sigma * a * (1 + BAND_RTOL) - np.abs(Q - u), -np.abs(Q))
+    margin = np.minimum(margin, np.where(u * Q >= 0, np.inf, u * Q))
+    k = int(np.argmin(margin))
+    return CheckResult(
+        "log-sector", claim, "corrected", "sampled", bool(margin.min() >= 0), samples,
+        int((margin < 0).sum()), float(margin[k]),
+        None if margin.min() >= 0 else {"u": float(u[k]), "Q(u)": float(Q[k])},
+        f"{int(outside.sum())} samples outside the dead zone (incl. band edges), "
+        f"{int((~outside).sum())} inside; worst margin {margin[k]:.3g}")
+
+
+def check_lemma1(scenario, rng, samples, step=None, sequences=4):
+    """Lemma 1 (10)-(11) along input sequences through the hysteresis state machine.
+
+    Parameters
+    ----------
+    step : callable, optional
+        ``(u, q_prev) -> q`` on SX (default: `hysteresis_step` with the
+        scenario's delta and u_min).
+    """
+    claim = ("Lemma 1: |q(u) - u| <= delta |u| for |u| >= u_min (10), |q(u) - u| <= u_min "
+             "for |u| <= u_min (11), hysteresis quantizer (9)")
+    inp = scenario.input
+    if inp.kind != "hysteresis":
+        return _not_applicable("lemma1", claim, "paper", "no input quantizer")
+    step = step or (lambda u, q: hysteresis_step(u, q, inp.delta, inp.u_min))
+    length = max(1, samples // sequences)
+    us = np.stack([hysteresis_probe(rng, inp.delta, inp.u_min, length) for _ in range(sequences)])
+    u_s, q_s = ca.SX.sym("u", sequences), ca.SX.sym("q", sequences)
+    f = ca.Function("hyst", [q_s, u_s], [step(u_s, q_s)])
+    q = np.array(f.mapaccum(length)(np.zeros(sequences), us)).T  # (length, sequences)
+    u, q = us.T.ravel(), q.ravel()
+    a, mu = np.abs(u), np.abs(q - u)
+    big = a >= inp.u_min
+    margin = np.where(big, inp.delta * a * (1 + BAND_RTOL) - mu, inp.u_min - mu)
+    k = int(np.argmin(margin))
+    return CheckResult(
+        "lemma1", claim, "paper", "sampled", bool(margin.min() >= 0), u.size,
+        int((margin < 0).sum()), float(margin[k]),
+        None if margin.min() >= 0 else {"u": float(u[k]), "q": float(q[k]), "mu": float(q[k] - u[k])},
+        f"{sequences} sequences of {length} steps (walks, band edges incl. |u| = u_min, jumps, sign changes); "
+        f"{int(big.sum())} samples with |u| >= u_min. The zero band is [0, u_min): with SPEC's "
+        f"[0, u_min] (and the paper's (9)) (10) fails at |u| = u_min reached from 0")
+
+
+def check_remark4(scenario, tau_max, source):
+    """Remark 4: the number of hysteresis levels used for ``|tau_k| <= tau_max`` is finite.
+
+    Parameters
+    ----------
+    tau_max : numpy.ndarray, shape (6,)
+        Bound of ``|tau_k|`` per channel.
+    source : str
+        Where `tau_max` comes from (stated in the detail).
+    """
+    claim = "Remark 4: for bounded tau the hysteresis quantizer uses finitely many levels"
+    inp = scenario.input
+    if inp.kind != "hysteresis":
+        return _not_applicable("remark4", claim, "paper", "no input quantizer")
+    tau_max = np.asarray(tau_max, dtype=float)
+    counts = [int(hysteresis_levels(inp.delta, inp.u_min, float(t)).size) for t in tau_max]
+    finite = all(np.isfinite(tau_max))
+    return CheckResult(
+        "remark4", claim, "paper", "numeric", finite, 0, 0 if finite else 1, float(max(counts)),
+        {"tau_max": tau_max, "levels_per_channel": np.array(counts, dtype=float)},
+        f"tau_max per channel = {np.array2string(tau_max, precision=3)} ({source}): "
+        f"{counts} positive levels (x2 with sign, plus 0); {2 * sum(counts) + 6} output values in all")
