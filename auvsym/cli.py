@@ -10,7 +10,7 @@ import argparse
 import json
 import sys
 
-from .errors import AuvsymError
+from .errors import AuvsymError, AuvsymRuntimeError
 
 __all__ = ["main", "EXIT_OK", "EXIT_FINDING", "EXIT_USAGE", "EXIT_RUNTIME"]
 
@@ -49,6 +49,15 @@ def build_parser():
                    help="samples per sampled check (default 10000)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the ledger as one JSON object")
+
+    p = sub.add_parser("codegen", help="write the controller of one agent as embedded C")
+    _scenario_arg(p)
+    p.add_argument("--agent", type=_positive_int, default=1, help="agent number, 1-based (default 1)")
+    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/codegen/)")
+    p.add_argument("--compile", action="store_true",
+                   help="also build <prefix>.so with the system C compiler and load it with casadi.external")
+    p.add_argument("--prefix", default="auvsym_controller", help="C symbol and file prefix")
+    p.add_argument("--json", action="store_true", help="print the manifest as JSON")
     return parser
 
 
@@ -104,7 +113,28 @@ def cmd_verify(args):
     return ledger.exit_code
 
 
-COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify}
+def cmd_codegen(args):
+    from codegen import compile_shared, generate
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario)
+    gen = generate(scenario, agent=args.agent - 1, out_dir=args.out, prefix=args.prefix)
+    so = compile_shared(gen) if args.compile else None
+    if args.json:
+        print(json.dumps(gen.manifest, indent=2, sort_keys=True))
+    else:
+        m = gen.manifest
+        print(f"controller of agent {args.agent} ({m['vehicle']['name']}) of scenario {scenario.name}: "
+              f"{m['instructions']} instructions, CasADi {m['casadi_version']}")
+        for path in gen.files.values():
+            print(f"  {path}")
+        if so is not None:
+            print(f"  {so}  (loaded with casadi.external and checked against the CasADi Function)")
+        print(f"build and test without Python: make -C {gen.out_dir} && "
+              f"{gen.out_dir}/{gen.prefix}_testbench inputs.csv")
+    return EXIT_OK
+
+
+COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen}
 
 
 def main(argv=None):
@@ -115,6 +145,9 @@ def main(argv=None):
     except AuvsymError as exc:
         print(f"auvsym: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except AuvsymRuntimeError as exc:
+        print(f"auvsym: failed: {exc}", file=sys.stderr)
+        return EXIT_RUNTIME
     except KeyboardInterrupt:
         print("auvsym: interrupted", file=sys.stderr)
         return 130

@@ -5,12 +5,17 @@ result (see ``verification``), never an exception. All subclass ``ValueError``
 so callers that only know the built-ins still catch them.
 """
 
-__all__ = ["AuvsymError", "ScenarioError", "VehicleError", "ExpressionError",
+__all__ = ["AuvsymError", "AuvsymRuntimeError", "ScenarioError", "VehicleError", "ExpressionError",
            "GraphError", "PitchSingularityError", "InadmissibleError"]
 
 
 class AuvsymError(ValueError):
     """Base class of every error auvsym raises for bad input or misuse."""
+
+
+class AuvsymRuntimeError(RuntimeError):
+    """A runtime failure (no C compiler, integrator failure, divergence):
+    the CLI exits 3, keeping partial results."""
 
 
 class ScenarioError(AuvsymError):

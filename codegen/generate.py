@@ -1,0 +1,241 @@
+"""Generation, packaging and compilation of the controller's C code."""
+
+import dataclasses
+import hashlib
+import json
+import keyword
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+import auvsym
+from auvsym.control_law import DELTA_MAX, INPUTS, NEWTON_ITERATIONS, OUTPUTS, controller_function
+from auvsym.errors import AuvsymError, AuvsymRuntimeError
+from auvsym.kinematics import PITCH_LIMIT
+
+__all__ = ["CodegenError", "CompilerError", "GeneratedController", "generate", "compile_shared",
+           "find_compiler", "validate_prefix", "C_FLAGS", "GENERATED_C_FLAGS"]
+
+_TEMPLATES = Path(__file__).parent / "templates"
+#: Flags of the hand-written C (API, test bench): strict, and no FMA
+#: contraction so the compiled code matches the CasADi VM bit for bit.
+C_FLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror"]
+#: Flags of the CasADi-generated C (its entry point ignores `mem`, `iw`, `w`).
+GENERATED_C_FLAGS = C_FLAGS + ["-Wno-unused-parameter"]
+_C_KEYWORDS = {"auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
+               "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
+               "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
+               "typedef", "union", "unsigned", "void", "volatile", "while", "main"}
+
+
+class CodegenError(AuvsymError):
+    """Bad codegen request (agent, prefix, output directory)."""
+
+
+class CompilerError(AuvsymRuntimeError):
+    """No C compiler, or compiling / loading the generated code failed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class GeneratedController:
+    """What `generate` wrote."""
+
+    out_dir: Path
+    prefix: str
+    files: dict  #: role -> Path ("c", "h", "api_c", "api_h", "testbench", "makefile", "manifest")
+    manifest: dict
+    function: ca.Function
+
+
+def validate_prefix(prefix):
+    """Reject a prefix that is not a usable C identifier / CasADi function name.
+
+    CasADi requires a letter first, then letters, digits or non-consecutive
+    underscores; C keywords and ``main`` are refused.
+    """
+    if (not isinstance(prefix, str) or not re.fullmatch(r"[A-Za-z](?:[A-Za-z0-9]|_(?!_))*", prefix)
+            or prefix.endswith("_") or prefix in _C_KEYWORDS or prefix in ("jac", "hess", "null")
+            or keyword.iskeyword(prefix) or len(prefix) > 48):
+        raise CodegenError(f"--prefix {prefix!r}: must be a C identifier of at most 48 characters: a letter, "
+                           f"then letters, digits or single underscores (not ending in '_'), not a C keyword")
+    return prefix
+
+
+def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
+    """Write the C controller of agent `agent` (0-based) of `scenario`.
+
+    Files (``<prefix>`` = `prefix`): ``<prefix>.c``, ``<prefix>.h`` (CasADi),
+    ``<prefix>_api.c``, ``<prefix>_api.h``, ``<prefix>_testbench.c``,
+    ``Makefile`` and ``manifest.json``. Generation is deterministic (no dates,
+    no paths in the files). Files are written under temporary names and
+    renamed into place, ``manifest.json`` last, so an interrupted run leaves
+    no manifest next to partial code.
+
+    Raises
+    ------
+    CodegenError
+        Agent out of range, invalid prefix, or an output directory that
+        cannot be created or written.
+    """
+    if not (isinstance(agent, int) and 0 <= agent < scenario.n):
+        raise CodegenError(f"--agent {agent + 1 if isinstance(agent, int) else agent}: scenario "
+                           f"{scenario.name!r} has agents 1..{scenario.n}")
+    validate_prefix(prefix)
+    out = Path(out_dir) if out_dir is not None else Path("auvsym-out") / scenario.name / "codegen"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-", delete=True)
+        probe.close()
+    except OSError as exc:
+        raise CodegenError(f"--out {str(out)!r}: cannot write there ({exc.strerror or exc})") from None
+
+    vehicle = scenario.agents[agent].model
+    f = controller_function(vehicle, name=prefix)
+    texts = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)  # CasADi writes into the working directory
+            cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
+            cg.add(f)
+            cg.generate()
+        finally:
+            os.chdir(cwd)
+        texts[f"{prefix}.c"] = (Path(tmp) / f"{prefix}.c").read_text()
+        texts[f"{prefix}.h"] = (Path(tmp) / f"{prefix}.h").read_text()
+
+    subst = {
+        "PREFIX": prefix, "GUARD": prefix.upper(), "VEHICLE": vehicle.name, "SCENARIO": scenario.name,
+        "AUVSYM_VERSION": auvsym.__version__, "PITCH_LIMIT": repr(float(PITCH_LIMIT)),
+        "DELTA_MAX": repr(float(DELTA_MAX)),
+        "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in scenario.gains_vector()),
+        "STACK_BYTES": str(8 * _stack_doubles(texts[f"{prefix}.c"]) + 8 * (f.sz_w() + 1)),
+    }
+    for template, name in (("api.h", f"{prefix}_api.h"), ("api.c", f"{prefix}_api.c"),
+                           ("testbench.c", f"{prefix}_testbench.c"), ("Makefile", "Makefile")):
+        texts[name] = _fill((_TEMPLATES / template).read_text(), subst)
+
+    manifest = _manifest(scenario, agent, vehicle, f, prefix, texts)
+    texts["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
+    files = {}
+    for name, text in texts.items():  # manifest.json is last: dicts keep insertion order
+        files[name] = _write_atomic(out / name, text)
+    roles = {"c": f"{prefix}.c", "h": f"{prefix}.h", "api_c": f"{prefix}_api.c",
+             "api_h": f"{prefix}_api.h", "testbench": f"{prefix}_testbench.c", "makefile": "Makefile",
+             "manifest": "manifest.json"}
+    return GeneratedController(out_dir=out, prefix=prefix, files={r: out / n for r, n in roles.items()},
+                               manifest=manifest, function=f)
+
+
+def _fill(text, subst):
+    for key, value in subst.items():
+        text = text.replace(f"@{key}@", value)
+    left = re.search(r"@[A-Z_]+@", text)
+    if left:
+        raise RuntimeError(f"unfilled template placeholder {left.group()}")
+    return text
+
+
+def _stack_doubles(c_text):
+    """Number of local scalars the generated function declares (a00, a01, ...)."""
+    return len(set(re.findall(r"\ba(\d+)\b", c_text)))
+
+
+def _write_atomic(path, text):
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
+
+
+def _manifest(scenario, agent, vehicle, f, prefix, texts):
+    def io(table):
+        return [{"name": n, "size": s, "unit": u, "meaning": m} for n, s, u, m in table]
+    return {
+        "function": prefix,
+        "api": {"eval": f"{prefix}_eval", "input_struct": f"{prefix}_input",
+                "output_struct": f"{prefix}_output", "scenario_gains": f"{prefix}_scenario_gains",
+                "status": {"OK": 0, "E_NULL": 1, "E_NONFINITE_INPUT": 2, "E_PITCH": 3, "E_GAINS": 4,
+                           "E_EVAL": 5, "E_NONFINITE_OUTPUT": 6}},
+        "inputs": io(INPUTS), "outputs": io(OUTPUTS),
+        "scenario": {"name": scenario.name, "digest": scenario.digest, "agent": agent + 1,
+                     "offset": list(scenario.agents[agent].offset),
+                     "gains": dict(zip(["k_e1", "k_e2", "k_ev", "epsilon", "delta", "tau_min"],
+                                       [float(g) for g in scenario.gains_vector()]))},
+        "vehicle": {"name": vehicle.name, "mass": vehicle.mass, "M_diag": np.diag(vehicle.M).tolist()},
+        "casadi_version": ca.__version__, "auvsym_version": auvsym.__version__,
+        "instructions": int(f.n_instructions()), "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
+                                                          "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w())},
+        "newton_iterations": NEWTON_ITERATIONS,
+        "compile_flags": {"generated": GENERATED_C_FLAGS, "hand_written": C_FLAGS},
+        "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(texts.items())},
+    }
+
+
+def find_compiler():
+    """The C compiler: ``$CC`` if set, else the first of cc, gcc, clang on PATH.
+
+    Raises
+    ------
+    CompilerError
+        If none is found.
+    """
+    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
+    for name in candidates:
+        path = shutil.which(name)
+        if path:
+            return path
+    raise CompilerError(f"no C compiler found (looked for {', '.join(candidates)}; set CC)")
+
+
+def compile_shared(gen, check=True):
+    """Build ``<prefix>.so`` from the generated C and the API with the system
+    compiler (strict flags, warnings are errors) and check that
+    ``casadi.external`` loads it and agrees with the CasADi Function.
+
+    Returns
+    -------
+    pathlib.Path
+        The shared library.
+
+    Raises
+    ------
+    CompilerError
+    """
+    cc = find_compiler()
+    so = gen.out_dir / f"{gen.prefix}.so"
+    tmp = so.with_name(f".{so.name}.tmp")
+    objs = []
+    with tempfile.TemporaryDirectory() as build:
+        for src, flags in ((gen.files["c"], GENERATED_C_FLAGS), (gen.files["api_c"], C_FLAGS)):
+            obj = Path(build) / (src.stem + ".o")
+            _run([cc, *flags, "-fPIC", "-c", str(src), "-o", str(obj)])
+            objs.append(str(obj))
+        _run([cc, "-shared", *objs, "-o", str(tmp), "-lm"])
+    os.replace(tmp, so)
+    if check:
+        ext = ca.external(gen.prefix, str(so))
+        rng = np.random.default_rng(0)
+        args = [rng.normal(size=ext.size1_in(k)) for k in range(ext.n_in())]
+        args[0][4] = 0.3  # a valid pitch
+        args[7] = np.abs(args[7]) + 0.1
+        args[7][4] = 0.2
+        for a, b in zip(ext(*args), gen.function(*args)):
+            if np.abs(np.array(a) - np.array(b)).max() > 1e-12 * (1 + np.abs(np.array(b)).max()):
+                raise CompilerError(f"{so}: casadi.external disagrees with the CasADi Function")
+    return so
+
+
+def _run(cmd):
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise CompilerError(f"cannot run {cmd[0]}: {exc}") from None
+    if res.returncode != 0:
+        raise CompilerError(f"{' '.join(cmd)} failed:\n{res.stderr.strip()}")

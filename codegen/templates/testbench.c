@@ -1,0 +1,115 @@
+/* @PREFIX@_testbench.c -- check the controller with no Python at all.
+ *
+ * Reads rows of 45 comma-separated inputs (eta[6], nu[6], consensus[3],
+ * consensus_rate[3], ref[9], att_ref[9], offset[3], gains[6]) from a CSV file
+ * (or stdin with "-"); lines starting with '#' or a letter are headers and
+ * skipped. Writes one row per input: status, tau[6], e_v[6], alpha[6], with
+ * 17 significant digits (exact round trip of doubles).
+ *
+ * usage: @PREFIX@_testbench INPUT.csv [OUTPUT.csv]
+ */
+#include <ctype.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "@PREFIX@_api.h"
+
+#define N_IN 45
+#define LINE_MAX_CHARS 8192
+
+static int parse_row(char* line, double* v) {
+    char* p = line;
+    char* end;
+    int k;
+    for (k = 0; k < N_IN; ++k) {
+        v[k] = strtod(p, &end);
+        if (end == p) {
+            return 0;
+        }
+        p = end;
+        while (*p == ' ' || *p == '\t') {
+            ++p;
+        }
+        if (k < N_IN - 1) {
+            if (*p != ',') {
+                return 0;
+            }
+            ++p;
+        }
+    }
+    return 1;
+}
+
+static void fill(@PREFIX@_input* in, const double* v) {
+    memcpy(in->eta, v, 6 * sizeof(double));
+    memcpy(in->nu, v + 6, 6 * sizeof(double));
+    memcpy(in->consensus, v + 12, 3 * sizeof(double));
+    memcpy(in->consensus_rate, v + 15, 3 * sizeof(double));
+    memcpy(in->ref, v + 18, 9 * sizeof(double));
+    memcpy(in->att_ref, v + 27, 9 * sizeof(double));
+    memcpy(in->offset, v + 36, 3 * sizeof(double));
+    memcpy(in->gains, v + 39, 6 * sizeof(double));
+}
+
+static void write_vec(FILE* f, const double* x, int n) {
+    int i;
+    for (i = 0; i < n; ++i) {
+        fprintf(f, ",%.17g", x[i]);
+    }
+}
+
+int main(int argc, char** argv) {
+    static char line[LINE_MAX_CHARS];
+    double v[N_IN];
+    FILE* in;
+    FILE* out;
+    long row = 0;
+    int failures = 0;
+
+    if (argc < 2 || argc > 3) {
+        fprintf(stderr, "usage: %s INPUT.csv [OUTPUT.csv]\n", argv[0]);
+        return 2;
+    }
+    in = strcmp(argv[1], "-") == 0 ? stdin : fopen(argv[1], "r");
+    if (in == NULL) {
+        fprintf(stderr, "%s: cannot open %s\n", argv[0], argv[1]);
+        return 2;
+    }
+    out = argc == 3 ? fopen(argv[2], "w") : stdout;
+    if (out == NULL) {
+        fprintf(stderr, "%s: cannot open %s for writing\n", argv[0], argv[2]);
+        return 2;
+    }
+    fprintf(out, "status,tau_0,tau_1,tau_2,tau_3,tau_4,tau_5,e_v_0,e_v_1,e_v_2,e_v_3,e_v_4,e_v_5,"
+                 "alpha_0,alpha_1,alpha_2,alpha_3,alpha_4,alpha_5\n");
+    while (fgets(line, sizeof line, in) != NULL) {
+        @PREFIX@_input x;
+        @PREFIX@_output y;
+        int status;
+        ++row;
+        if (line[0] == '#' || isalpha((unsigned char)line[0]) || line[0] == '\n' || line[0] == '\0') {
+            continue;
+        }
+        if (!parse_row(line, v)) {
+            fprintf(stderr, "%s: line %ld: expected %d comma-separated numbers\n", argv[0], row, N_IN);
+            return 2;
+        }
+        fill(&x, v);
+        memset(&y, 0, sizeof y);
+        status = @PREFIX@_eval(&x, &y);
+        failures += status != 0;
+        fprintf(out, "%d", status);
+        write_vec(out, y.tau, 6);
+        write_vec(out, y.e_v, 6);
+        write_vec(out, y.alpha, 6);
+        fputc('\n', out);
+    }
+    if (in != stdin) {
+        fclose(in);
+    }
+    if (out != stdout) {
+        fclose(out);
+    }
+    return failures ? 1 : 0;
+}

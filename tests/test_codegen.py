@@ -1,0 +1,182 @@
+"""Issue 4: the controller as embedded C -- compiled strictly, no heap, and
+numerically the same as the CasADi Function."""
+
+import csv
+import filecmp
+import json
+import re
+import shutil
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from auvsym.cli import main
+from auvsym.control_law import INPUTS, OUTPUTS, controller_function
+from codegen import compile_shared, generate
+
+CC = shutil.which("cc") or shutil.which("gcc")
+pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")
+STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off"]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory, paper):
+    out = tmp_path_factory.mktemp("codegen")
+    gen = generate(paper, agent=0, out_dir=out)
+    so = compile_shared(gen)
+    bench = out / "testbench"
+    subprocess.run([CC, *STRICT, str(gen.files["testbench"]), str(gen.files["api_c"]), str(gen.files["c"]),
+                    "-Wno-unused-parameter", "-o", str(bench), "-lm"], check=True, capture_output=True)
+    return gen, so, bench
+
+
+def compile_only(src, flags, tmp_path):
+    res = subprocess.run([CC, *flags, "-c", str(src), "-o", str(tmp_path / (src.stem + ".o"))],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+def test_generated_c_compiles_with_strict_flags(built, tmp_path):
+    gen, _, _ = built
+    compile_only(gen.files["c"], STRICT + ["-Wno-unused-parameter"], tmp_path)
+
+
+@pytest.mark.parametrize("role", ["api_c", "testbench"])
+def test_hand_written_c_compiles_without_unused_parameter_exemption(built, tmp_path, role):
+    gen, _, _ = built
+    compile_only(gen.files[role], STRICT, tmp_path)  # includes both headers
+
+
+def test_no_heap_anywhere(built):
+    gen, _, _ = built
+    for role in ("c", "h", "api_c", "api_h", "testbench"):
+        text = gen.files[role].read_text()
+        assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text), role
+
+
+def test_no_mutable_static_state(built):
+    gen, _, _ = built
+    for role in ("c", "api_c"):
+        for line in gen.files[role].read_text().splitlines():
+            if re.match(r"\s*static\b", line):
+                # static functions and static const data only
+                assert "(" in line or "const" in line, line
+
+
+def random_inputs(rng, n):
+    """n valid controller inputs, magnitudes over decades, shape (n, 45)."""
+    rows = []
+    for name, size, *_ in INPUTS:
+        x = rng.choice([-1, 1], (n, size)) * 10 ** rng.uniform(-3, 1.5, (n, size))
+        if name == "eta":
+            x[:, 3:6] = rng.uniform(-3, 3, (n, 3))
+            x[:, 4] = rng.uniform(-1.4, 1.4, n)
+        if name == "att_ref":
+            x[:, 1] = rng.uniform(-1.4, 1.4, n)
+        if name == "gains":
+            x = np.column_stack([10 ** rng.uniform(-2, 1, n), 10 ** rng.uniform(-2, 1, n),
+                                 10 ** rng.uniform(0, 3.5, n), 10 ** rng.uniform(-3, 0, n),
+                                 rng.uniform(0, 0.83, n), 10 ** rng.uniform(-3, 0, n)])
+        rows.append(x)
+    return np.hstack(rows)
+
+
+def split(row_block):
+    out, k = [], 0
+    for _, size, *_ in INPUTS:
+        out.append(row_block[:, k:k + size].T)
+        k += size
+    return out
+
+
+def run_testbench(bench, X, tmp_path):
+    inp, outp = tmp_path / "in.csv", tmp_path / "out.csv"
+    with open(inp, "w") as f:
+        f.write("# " + ",".join(f"{n}_{i}" for n, s, *_ in INPUTS for i in range(s)) + "\n")
+        for row in X:
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+    res = subprocess.run([str(bench), str(inp), str(outp)], capture_output=True, text=True)
+    with open(outp) as f:
+        rows = list(csv.reader(f))[1:]
+    return res.returncode, np.array([[float(v) for v in r] for r in rows])
+
+
+def test_so_testbench_and_casadi_agree_on_1000_inputs(built, remus, tmp_path):
+    gen, so, bench = built
+    X = random_inputs(np.random.default_rng(2024), 1000)
+    f = controller_function(remus)
+    ref = np.vstack([np.array(o) for o in f.map(1000)(*split(X))]).T          # (1000, 18)
+    ext = ca.external(gen.prefix, str(so))
+    via_so = np.vstack([np.array(o) for o in ext.map(1000)(*split(X))]).T
+    rc, tb = run_testbench(bench, X, tmp_path)
+    assert rc == 0 and np.all(tb[:, 0] == 0)
+    scale = np.maximum(np.abs(ref), 1e-300)
+    # 1e-12 relative is the acceptance bound; with -ffp-contract=off they are in fact identical
+    assert np.max(np.abs(via_so - ref) / scale) <= 1e-12
+    assert np.max(np.abs(tb[:, 1:] - ref) / scale) <= 1e-12
+    assert np.array_equal(via_so, ref) and np.array_equal(tb[:, 1:], ref)
+
+
+@pytest.mark.parametrize("edit,status", [
+    (lambda r: r.__setitem__(4, 1.6), 3),         # pitch beyond pi/2 - 1e-3
+    (lambda r: r.__setitem__(28, -1.571), 3),     # theta_d
+    (lambda r: r.__setitem__(43, 0.9), 4),        # delta >= 1/x*
+    (lambda r: r.__setitem__(39, 0.0), 4),        # k_e1 = 0
+    (lambda r: r.__setitem__(7, float("nan")), 2),
+    (lambda r: r.__setitem__(20, float("inf")), 2),
+])
+def test_api_status_codes(built, tmp_path, edit, status):
+    _, _, bench = built
+    row = random_inputs(np.random.default_rng(1), 1)[0]
+    edit(row)
+    rc, tb = run_testbench(bench, row[None, :], tmp_path)
+    assert rc == 1 and tb[0, 0] == status
+
+
+def test_generation_is_deterministic(paper, tmp_path):
+    a, b = generate(paper, out_dir=tmp_path / "a"), generate(paper, out_dir=tmp_path / "b")
+    names = sorted(p.name for p in a.out_dir.iterdir())
+    assert names == sorted(p.name for p in b.out_dir.iterdir())
+    match, mismatch, errors = filecmp.cmpfiles(a.out_dir, b.out_dir, names, shallow=False)
+    assert not mismatch and not errors and len(match) == 7
+
+
+def test_manifest_matches_function(built):
+    gen, _, _ = built
+    m = json.loads(gen.files["manifest"].read_text())
+    f = gen.function
+    assert m["function"] == f.name() == "auvsym_controller"
+    assert [i["name"] for i in m["inputs"]] == f.name_in()
+    assert [i["size"] for i in m["inputs"]] == [f.numel_in(k) for k in range(f.n_in())]
+    assert [o["name"] for o in m["outputs"]] == f.name_out()
+    assert [o["size"] for o in m["outputs"]] == [f.numel_out(k) for k in range(f.n_out())]
+    assert m["instructions"] == f.n_instructions() and m["casadi_version"] == ca.__version__
+    assert m["scenario"]["name"] == "paper" and m["vehicle"]["name"] == "remus100"
+    assert all(i["unit"] for i in m["inputs"] + m["outputs"])
+
+
+def test_custom_prefix_builds_and_loads(paper, tmp_path):
+    gen = generate(paper, agent=2, out_dir=tmp_path, prefix="remus_ctrl")
+    so = compile_shared(gen)
+    assert so.name == "remus_ctrl.so" and ca.external("remus_ctrl", str(so)).name_out() == ["tau", "e_v", "alpha"]
+
+
+@pytest.mark.parametrize("argv", [["--agent", "4"], ["--agent", "0"], ["--prefix", "9x"],
+                                  ["--prefix", "a-b"], ["--prefix", "int"], ["--prefix", "a__b"],
+                                  ["--out", "/proc/no/such/dir"]])
+def test_codegen_bad_input_exits_2(capsys, tmp_path, argv):
+    args = ["codegen", "paper", *argv]
+    if "--out" not in argv:
+        args += ["--out", str(tmp_path)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_codegen_without_compiler_exits_3(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", "no-such-compiler-xyz")
+    assert main(["codegen", "paper", "--compile", "--out", str(tmp_path)]) == 3
+    assert "no C compiler" in capsys.readouterr().err
+    assert (tmp_path / "manifest.json").exists()  # the generated sources are kept
