@@ -9,6 +9,7 @@ above it (verification, codegen, reports).
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from .errors import AuvsymError, AuvsymRuntimeError
 
@@ -58,7 +59,31 @@ def build_parser():
                    help="also build <prefix>.so with the system C compiler and load it with casadi.external")
     p.add_argument("--prefix", default="auvsym_controller", help="C symbol and file prefix")
     p.add_argument("--json", action="store_true", help="print the manifest as JSON")
+
+    p = sub.add_parser("simulate", help="simulate the fleet in closed loop (generated C in the loop)")
+    _scenario_arg(p)
+    p.add_argument("--duration", type=_positive_float, help="horizon in s (default: the scenario's)")
+    p.add_argument("--dt", type=_positive_float, help="control period in s (default: the scenario's)")
+    p.add_argument("--integrator", choices=["rk", "cvodes", "idas", "collocation"],
+                   help="CasADi integrator plugin (default: the scenario's)")
+    p.add_argument("--controller", choices=["c", "casadi"], default="c",
+                   help="c: the generated C, compiled and loaded with casadi.external (default); "
+                        "casadi: the CasADi Function")
+    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/simulation/)")
+    p.add_argument("--save-every", type=_positive_int, help="keep every k-th step (default: ~100 Hz)")
+    p.add_argument("--no-jit", action="store_true", help="do not compile the step (slower, same result)")
+    p.add_argument("--json", action="store_true", help="print summary.json")
     return parser
+
+
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
 
 
 def _int_at_least(minimum, what):
@@ -134,7 +159,85 @@ def cmd_codegen(args):
     return EXIT_OK
 
 
-COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen}
+class _Progress:
+    """Progress of a long run on stderr: one updating line on a terminal,
+    a line per 10 % otherwise."""
+
+    def __init__(self, label):
+        self.label, self.tty, self.next = label, sys.stderr.isatty(), 0.1
+
+    def __call__(self, fraction, t, wall):
+        text = f"auvsym: {self.label}: {100 * fraction:5.1f} % (t = {t:.2f} s, {wall:.1f} s wall)"
+        if self.tty:
+            print("\r" + text, end="\n" if fraction >= 1 else "", file=sys.stderr, flush=True)
+        elif fraction >= self.next or fraction >= 1:
+            print(text, file=sys.stderr, flush=True)
+            while self.next <= fraction:
+                self.next += 0.1
+
+
+def compiled_controllers(scenario, build_dir):
+    """The agents' controllers as generated C, compiled and loaded with
+    casadi.external (one library per vehicle type). Returns (functions, libraries)."""
+    import casadi as ca
+    from codegen import compile_shared, generate
+    by_vehicle, functions = {}, []
+    for i, agent in enumerate(scenario.agents):
+        name = agent.model.name
+        if name not in by_vehicle:
+            gen = generate(scenario, agent=i, out_dir=Path(build_dir) / name)
+            by_vehicle[name] = (ca.external(gen.prefix, str(compile_shared(gen))),
+                                str(gen.out_dir / f"{gen.prefix}.so"))
+        functions.append(by_vehicle[name][0])
+    return functions, sorted({lib for _, lib in by_vehicle.values()})
+
+
+def run_simulation(scenario, out, duration=None, dt=None, integrator=None, controller="c",
+                   save_every=None, jit=None, label="simulating"):
+    """Simulate and write the outputs; shared by simulate and report."""
+    from .simulation import DivergenceError, simulate, write_outputs
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
+    controllers, libraries = (compiled_controllers(scenario, out / "controller") if controller == "c"
+                              else (None, None))
+    try:
+        result = simulate(scenario, controllers=controllers, controller_label=controller,
+                          duration=duration, dt=dt, integrator=integrator, save_every=save_every,
+                          jit=jit, libraries=libraries, progress=_Progress(label))
+    except DivergenceError as exc:
+        write_outputs(exc.result, out)
+        raise
+    write_outputs(result, out)
+    return result
+
+
+def cmd_simulate(args):
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name / "simulation"
+    result = run_simulation(scenario, out, args.duration, args.dt, args.integrator, args.controller,
+                            args.save_every, False if args.no_jit else None)
+    s = result.summary
+    if args.json:
+        print(json.dumps(s, indent=2))
+    else:
+        print(f"{scenario.name}: {s['steps']} steps of {s['dt']:g} s ({s['duration']:g} s), integrator "
+              f"{s['integrator']}, controller {s['controller']} (jit {s['jit']}), {s['wall_time_s']:.1f} s wall")
+        for key in ("final", "steady_state"):
+            m = s[key]
+            print(f"  {key:<13} |e1| <= {m['position_error_max']:.4g} m, |e2| <= {m['attitude_error_max']:.4g} rad,"
+                  f" |e_v| <= {m['velocity_error_max']:.4g}, formation {m['formation_error_max']:.4g} m,"
+                  f" centroid {m['centroid_error']:.4g} m")
+        import numpy as np
+        print(f"  peak |tau| per channel (max over agents): {np.array(s['tau_peak']).max(axis=0).round(2).tolist()}")
+        print(f"  hysteresis switches per channel (sum over agents): {np.array(s['switches']).sum(axis=0).tolist()}")
+        print(f"  written to {out}/ (trajectory.npz, trajectory.csv, summary.json)")
+    return EXIT_OK
+
+
+COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen,
+            "simulate": cmd_simulate}
 
 
 def main(argv=None):
@@ -149,7 +252,7 @@ def main(argv=None):
         print(f"auvsym: failed: {exc}", file=sys.stderr)
         return EXIT_RUNTIME
     except KeyboardInterrupt:
-        print("auvsym: interrupted", file=sys.stderr)
+        print("\nauvsym: interrupted; no result was written", file=sys.stderr)
         return 130
 
 

@@ -32,9 +32,11 @@ class FleetClosedLoop:
     Parameters
     ----------
     scenario : auvsym.scenario.Scenario
-    controller : callable, optional
+    controller : callable or list, optional
         ``vehicle -> ca.Function`` with the interface of SPEC section 6
-        (default `controller_function`). Tests pass broken ones.
+        (default `controller_function`), or one such Function per agent
+        (e.g. the compiled C loaded with ``casadi.external``). Tests pass
+        broken ones.
     quantize : callable, optional
         ``u -> Q(u)`` on SX (default: the scenario's measurement quantizer,
         or the identity for kind ``"none"``).
@@ -44,8 +46,13 @@ class FleetClosedLoop:
         self.scenario = scenario
         self.n = scenario.n
         self.graph = scenario.graph
-        make = controller or controller_function
-        self.controllers = [make(a.model) for a in scenario.agents]
+        if isinstance(controller, (list, tuple)):
+            if len(controller) != self.n:
+                raise ValueError(f"{len(controller)} controllers for {self.n} agents")
+            self.controllers = list(controller)
+        else:
+            make = controller or controller_function
+            self.controllers = [make(a.model) for a in scenario.agents]
         if quantize is None:
             m = scenario.measurement
             quantize = ((lambda u: log_quantize(u, m.sigma, m.u0)) if m.kind == "logarithmic"
