@@ -73,6 +73,14 @@ def build_parser():
     p.add_argument("--save-every", type=_positive_int, help="keep every k-th step (default: ~100 Hz)")
     p.add_argument("--no-jit", action="store_true", help="do not compile the step (slower, same result)")
     p.add_argument("--json", action="store_true", help="print summary.json")
+
+    p = sub.add_parser("report", help="the paper's claims next to verification and simulation (HTML)")
+    _scenario_arg(p)
+    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/)")
+    p.add_argument("--samples", type=_positive_int, default=10_000, help="samples per sampled check")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed")
+    p.add_argument("--sweep-duration", type=_positive_float, default=20.0,
+                   help="horizon of each sweep simulation in s (default 20)")
     return parser
 
 
@@ -178,29 +186,39 @@ class _Progress:
 
 def compiled_controllers(scenario, build_dir):
     """The agents' controllers as generated C, compiled and loaded with
-    casadi.external (one library per vehicle type). Returns (functions, libraries)."""
+    casadi.external (one library per vehicle type).
+
+    Returns
+    -------
+    functions : list of ca.Function, one per agent
+    libraries : list of str, the shared libraries
+    per_agent : list of (prefix, library) per agent (to load them elsewhere)
+    """
     import casadi as ca
     from codegen import compile_shared, generate
-    by_vehicle, functions = {}, []
+    by_vehicle, functions, per_agent = {}, [], []
     for i, agent in enumerate(scenario.agents):
         name = agent.model.name
         if name not in by_vehicle:
             gen = generate(scenario, agent=i, out_dir=Path(build_dir) / name)
-            by_vehicle[name] = (ca.external(gen.prefix, str(compile_shared(gen))),
-                                str(gen.out_dir / f"{gen.prefix}.so"))
+            so = str(compile_shared(gen))
+            by_vehicle[name] = (ca.external(gen.prefix, so), gen.prefix, so)
         functions.append(by_vehicle[name][0])
-    return functions, sorted({lib for _, lib in by_vehicle.values()})
+        per_agent.append(by_vehicle[name][1:])
+    return functions, sorted({so for *_, so in by_vehicle.values()}), per_agent
 
 
 def run_simulation(scenario, out, duration=None, dt=None, integrator=None, controller="c",
-                   save_every=None, jit=None, label="simulating"):
+                   save_every=None, jit=None, label="simulating", compiled=None):
     """Simulate and write the outputs; shared by simulate and report."""
     from .simulation import DivergenceError, simulate, write_outputs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
-    controllers, libraries = (compiled_controllers(scenario, out / "controller") if controller == "c"
-                              else (None, None))
+    if controller == "c":
+        controllers, libraries, _ = compiled or compiled_controllers(scenario, out / "controller")
+    else:
+        controllers, libraries = None, None
     try:
         result = simulate(scenario, controllers=controllers, controller_label=controller,
                           duration=duration, dt=dt, integrator=integrator, save_every=save_every,
@@ -236,8 +254,42 @@ def cmd_simulate(args):
     return EXIT_OK
 
 
+#: Sweep points of the report (sigma of eq. (7), delta of eq. (9)).
+SIGMAS = (0.05, 0.15, 0.3, 0.45, 0.6, 0.8, 0.95)
+DELTAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8)
+
+
+def cmd_report(args):
+    from reports import MARKER, build_report, check_out_dir, delta_sweep, sigma_sweep
+    from verification import theorem1, verify
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name
+    if not check_out_dir(out):
+        raise UsageError(f"--out {str(out)!r}: exists and is not an auvsym report directory (no {MARKER}); "
+                         f"refusing to overwrite it")
+    start = __import__("time").perf_counter()
+    ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
+    _progress("compiling the controllers")
+    compiled = compiled_controllers(scenario, out / "simulation" / "controller")
+    sim = run_simulation(scenario, out / "simulation", controller="c", compiled=compiled)
+    _progress(f"sweeps ({len(SIGMAS)} sigma, {len(DELTAS)} delta points, 2 processes)")
+    per_agent = compiled[2]
+    sweeps = {"sigma": sigma_sweep(args.scenario, SIGMAS, args.sweep_duration, per_agent, _progress),
+              "delta": delta_sweep(args.scenario, DELTAS, args.sweep_duration, per_agent,
+                                   lambda s: theorem1(s).kappa, _progress),
+              "duration": args.sweep_duration,
+              "note": ("Each point is a simulation of the scenario with only sigma (first table) or delta "
+                       "(second) changed, the generated C in the loop; steady state is the last 10 % of the horizon.")}
+    index = build_report(scenario, ledger.to_json(), ledger.theorem, sim, sweeps, out, progress=_progress)
+    print(f"report written to {index} ({__import__('time').perf_counter() - start:.0f} s); "
+          f"verdicts: {len(ledger.failed)} corrected claim(s) fail ({', '.join(c.id for c in ledger.failed) or 'none'}), "
+          f"admissible: {ledger.admissible}")
+    return EXIT_OK
+
+
 COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen,
-            "simulate": cmd_simulate}
+            "simulate": cmd_simulate, "report": cmd_report}
 
 
 def main(argv=None):

@@ -49,6 +49,8 @@ INTEGRATOR_OPTIONS = {
 #: no fast-math: the compiled code then computes bit for bit what the CasADi VM
 #: computes (tested), so JIT changes the speed, not the trajectory.
 JIT_FLAGS = ["-O2", "-ffp-contract=off"]
+#: Below this many steps `simulate` does not compile (the compile would cost more than it saves).
+JIT_MIN_STEPS = 60_000
 #: Summary metrics (SPEC section 12), in the order of the accumulators.
 METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
            "formation_error_max", "centroid_error")
@@ -301,7 +303,8 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     progress : callable, optional
         ``progress(fraction, t, wall)`` after each chunk.
     jit, libraries :
-        See `FleetSimulator`.
+        See `FleetSimulator`; ``jit=None`` compiles when there is a compiler and
+        at least `JIT_MIN_STEPS` steps.
 
     Returns
     -------
@@ -313,11 +316,14 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
         NaN or a state beyond `SANITY`, or pitch at the singularity; its
         ``result`` holds the samples up to there.
     """
+    dt_ = float(dt if dt is not None else scenario.simulation.dt)
+    steps = int(round(float(duration if duration is not None else scenario.simulation.duration) / dt_))
+    if steps < 1:
+        raise AuvsymError(f"--duration {duration!r} is shorter than one control period dt = {dt_!r}")
+    if jit is None:  # compiling costs ~2.5 s and saves ~40 us a step: worth it from ~60k steps
+        jit = steps >= JIT_MIN_STEPS and _compiler_available()
     sim = FleetSimulator(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
     dt, duration = sim.dt, sim.duration
-    steps = int(round(duration / dt))
-    if steps < 1:
-        raise AuvsymError(f"--duration {duration!r} is shorter than one control period dt = {dt!r}")
     save_every = save_every or max(1, int(round(0.01 / dt)))
     chunk = max(1, min(chunk, steps))
     step = sim.step_function()

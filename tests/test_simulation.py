@@ -44,7 +44,7 @@ def on_manifold(sc):
 def test_unquantized_e1_matches_analytic_solution(c_controllers):
     sc = unquantized(load_scenario("paper"), dt=2e-4)
     x0, e1_0 = on_manifold(sc)
-    ctrl, libs = c_controllers
+    ctrl, libs, _ = c_controllers
     r = simulate(sc, controllers=ctrl, controller_label="c", libraries=libs, duration=10.0, x0=x0,
                  save_every=50)
     L = sc.graph.laplacian
@@ -60,7 +60,7 @@ def test_unquantized_e1_matches_analytic_solution(c_controllers):
 @needs_cc
 def test_c_and_casadi_controllers_give_the_same_trajectory(c_controllers):
     sc = load_scenario("paper")
-    ctrl, libs = c_controllers
+    ctrl, libs, _ = c_controllers
     rc = simulate(sc, controllers=ctrl, controller_label="c", libraries=libs, duration=2.0)
     rv = simulate(sc, duration=2.0, jit=False)  # the CasADi Function in the CasADi VM
     for key in ("eta", "nu", "tau", "q_tau"):

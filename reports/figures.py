@@ -1,0 +1,223 @@
+"""Figures of the report: the paper's Figs. 4-7, bounds against simulation,
+plausibility and sweeps. Each function writes one PNG and returns its caption.
+"""
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["graph_figure", "paths_figure", "coordination_figure", "position_error_figure",
+           "attitude_error_figure", "lyapunov_figure", "force_figure", "sigma_sweep_figure",
+           "delta_sweep_figure"]
+
+COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+
+def _save(fig, path, rect=None):
+    fig.tight_layout(rect=rect)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def graph_figure(scenario, path):
+    """The communication graph, agents on a circle."""
+    n, g = scenario.n, scenario.graph
+    ang = 2 * np.pi * np.arange(n) / n + np.pi / 2
+    pos = np.c_[np.cos(ang), np.sin(ang)]
+    fig, ax = plt.subplots(figsize=(3.6, 3.2))
+    for (i, j), w in zip(g.edges, g.weights):
+        ax.plot(*pos[[i, j]].T, color="0.5", lw=1 + w, zorder=1, label=None)
+        ax.text(*(pos[i] + pos[j]) / 2, f"{w:g}", fontsize=8, color="0.3")
+    for i in range(n):
+        pinned = scenario.agents[i].pinned
+        ax.scatter(*pos[i], s=420, color=COLORS[i % 10], edgecolor="k" if pinned else "none", lw=2, zorder=2,
+                   label="pinned (sees the reference)" if pinned and i == [a.pinned for a in scenario.agents].index(True) else None)
+        ax.text(*pos[i], str(i + 1), ha="center", va="center", color="w", weight="bold", zorder=3)
+    ax.set_xlim(-1.5, 1.5)
+    ax.set_ylim(-1.5, 1.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("layout x (-)")
+    ax.set_ylabel("layout y (-)")
+    ax.set_title("communication graph (edge labels: weights a_ij)")
+    if any(a.pinned for a in scenario.agents):
+        ax.legend(loc="lower center", fontsize=7)
+    _save(fig, path)
+    return ("Communication graph of the scenario: agents as numbered nodes, edges with their weights "
+            "a_ij. Look at which agents see the reference (outlined) and how many hops the others are away.")
+
+
+def paths_figure(scenario, data, path, instants=4):
+    """Fig. 4: 3-D paths with the formation polygon at several instants."""
+    eta, t = data["eta"], data["t"]
+    n = scenario.n
+    fig = plt.figure(figsize=(6.4, 5.2))
+    ax = fig.add_subplot(projection="3d")
+    for i in range(n):
+        ax.plot(eta[:, i, 0], eta[:, i, 1], eta[:, i, 2], color=COLORS[i % 10], lw=1, label=f"AUV {i + 1}")
+        ax.scatter(*eta[0, i, :3], color=COLORS[i % 10], marker="o", s=20)
+    ref, _ = scenario.reference.evaluate(t)
+    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=0.8, label="reference eta1d")
+    for k in np.linspace(0, len(t) - 1, instants).astype(int):
+        poly = np.vstack([eta[k, :, :3], eta[k, :1, :3]])
+        ax.plot(poly[:, 0], poly[:, 1], poly[:, 2], color="0.4", lw=0.8)
+    ax.plot([], [], color="0.4", lw=0.8, label=f"formation at {instants} instants")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m, down)")
+    ax.invert_zaxis()
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title("paths of the AUVs (cf. the paper's Fig. 4)")
+    _save(fig, path)
+    return ("Paths of the AUVs from their initial poses (dots) with the formation polygon at evenly spaced "
+            "instants and the reference (dashed). Look at whether the polygon settles to the prescribed "
+            "shape and follows the reference.")
+
+
+def _pairs(n):
+    return [(i, j) for i in range(n) for j in range(i + 1, n)]
+
+
+def coordination_figure(scenario, data, path):
+    """Fig. 5: coordination errors eta1i - eta1j - (d_i - d_j)."""
+    e1, t = data["e1"], data["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 5.6), sharex=True)
+    for c, ax in enumerate(axes):
+        for k, (i, j) in enumerate(_pairs(scenario.n)):
+            ax.plot(t, e1[:, i, c] - e1[:, j, c], color=COLORS[k % 10], lw=1, label=f"AUV {i + 1} - AUV {j + 1}")
+        ax.set_ylabel(f"{'xyz'[c]} error (m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title("coordination errors eta1i - eta1j - (d_i - d_j) (cf. Fig. 5)")
+    _save(fig, path)
+    return ("Coordination errors of every pair, eq. (4): eta1i - eta1j - (d_i - d_j) = e1i - e1j. Look at how "
+            "fast they reach zero and whether they stay there: this is the formation shape.")
+
+
+def _error_components(data, key, labels, unit, title, path):
+    x, t = data[key], data["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 5.6), sharex=True)
+    for c, ax in enumerate(axes):
+        for i in range(x.shape[1]):
+            ax.plot(t, x[:, i, c], color=COLORS[i % 10], lw=1, label=f"AUV {i + 1}")
+        ax.set_ylabel(f"{labels[c]} ({unit})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(title)
+    _save(fig, path)
+
+
+def position_error_figure(scenario, data, path):
+    """Fig. 6: position errors e1i."""
+    _error_components(data, "e1", ["e1 x", "e1 y", "e1 z"], "m", "position errors e1i = eta1i - eta1d - d_i (cf. Fig. 6)", path)
+    return ("Position errors e1i of eq. (12), per component. Look at the convergence from tens of metres and "
+            "at the steady-state band, which the paper claims is below 0.05 m.")
+
+
+def attitude_error_figure(scenario, data, path):
+    """Fig. 7: attitude errors e2i."""
+    _error_components(data, "e2", ["roll error", "pitch error", "yaw error"], "rad",
+                      "attitude errors e2i = eta2i - eta2d (cf. Fig. 7)", path)
+    return ("Attitude errors e2i of eq. (13). Look at the steady-state band, which the paper claims is "
+            "below 0.02 rad.")
+
+
+def lyapunov_figure(theorem, data, path):
+    """V3(t) from the simulation against the envelope of eq. (57)."""
+    t, V3 = data["t"], data["V3"]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.semilogy(t, np.maximum(V3, 1e-300), lw=1, label="V3(t), simulation")
+    env = theorem.envelope(t, V3[0])
+    style = "-" if theorem.applicable else ":"
+    note = "" if theorem.applicable else " (premise l < 0 violated: not a bound)"
+    ax.semilogy(t, env, "k" + style, lw=1, label=f"eq. (57) envelope{note}")
+    ax.axhline(theorem.kappa / theorem.beta, color="0.5", ls="--", lw=0.8, label="kappa / beta, eq. (58)")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("V3 = V1 (m^2) + V2 (rad^2) + kinetic (J)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    ax.set_title("Lyapunov function V3 against the bound of Theorem 1")
+    _save(fig, path)
+    return ("V3 = V1 + V2 + sum e_v^T M e_v / 2 along the simulation, against the envelope "
+            "e^{-beta t} V3(0) + kappa/beta (1 - e^{-beta t}) of eq. (57) and its limit kappa/beta. Look at "
+            "whether V3 stays below the envelope; spikes are the jumps of alpha at consensus switches. "
+            + ("" if theorem.applicable else "Here l >= 0, so the envelope (dotted) is the paper's formula "
+                                               "evaluated outside its premise."))
+
+
+def force_figure(scenario, data, path):
+    """|tau| of every agent and channel against the vehicle's actuation limits."""
+    t, tau = data["t"], data["tau"]
+    lim = scenario.agents[0].model.limits
+    fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
+    names = ["X", "Y", "Z", "K", "M", "N"]
+    for half, ax in enumerate(axes):
+        for c in range(3 * half, 3 * half + 3):
+            ax.semilogy(t, np.maximum(np.abs(tau[:, :, c]).max(axis=1), 1e-6), lw=0.8,
+                        label=f"|{names[c]}| max over AUVs")
+        if lim is not None:
+            bound = lim.force if half == 0 else lim.moment
+            for c, b in enumerate(bound):
+                ax.axhline(b, color=COLORS[c], ls="--", lw=0.8)
+            ax.plot([], [], "k--", lw=0.8, label=f"{scenario.agents[0].model.name} capability")
+        ax.set_ylabel("force (N)" if half == 0 else "moment (N m)")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, ncol=2)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title("commanded generalized force |tau| (before the hysteresis quantizer)")
+    _save(fig, path)
+    return ("Commanded force and moment per channel (maximum over the AUVs, log scale) against what a vehicle "
+            "of this class can produce (dashed). Look at the orders of magnitude between the two, and at the "
+            "spikes where the quantized consensus switches.")
+
+
+def sigma_sweep_figure(rows, theorem, path):
+    """Steady-state error and convergence time against sigma."""
+    s = np.array([r["sigma"] for r in rows])
+    ss = np.array([r["steady_position_error"] for r in rows])
+    tc = np.array([r["convergence_time"] for r in rows], dtype=float)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    ax.plot(s, ss, "o-", label="steady-state max |e1i| (m)")
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+    ax.set_xlabel("sigma (-)")
+    ax.set_ylabel("steady-state max |e1i| (m)")
+    ax2 = ax.twinx()
+    ax2.plot(s, tc, "s--", color=COLORS[1], label="convergence time to 0.05 m (s)")
+    ax2.set_ylabel("convergence time (s)")
+    ax.axvline(theorem.sigma_max, color="k", lw=1, label=f"eq. (28) limit sigma_max = {theorem.sigma_max:.4g}")
+    ax.axvline(theorem.sigma_max_literal, color="k", ls=":", lw=1,
+               label=f"eq. (28) literal k_e1/lambda_max = {theorem.sigma_max_literal:.4g}")
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    fig.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=7, loc="lower center", ncol=2)
+    ax.grid(alpha=0.3, which="both")
+    ax.set_title("measurement quantizer: sigma sweep")
+    _save(fig, path, rect=(0, 0.14, 1, 1))
+    return ("Steady-state position error and time to enter the 0.05 m band against the log-quantizer "
+            "parameter sigma, with the admissible limit of eq. (28) (solid) and its literal reading (dotted). "
+            "Look at whether anything happens at the limits: Theorem 1 only covers sigma left of the solid line.")
+
+
+def delta_sweep_figure(rows, path):
+    """Hysteresis switching count and kappa against delta."""
+    d = np.array([r["delta"] for r in rows])
+    sw = np.array([r["switches"] for r in rows], dtype=float)
+    kap = np.array([r["kappa"] for r in rows])
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    ax.semilogy(d, sw, "o-", label="hysteresis switches, all channels and AUVs")
+    ax.set_xlabel("delta (-)")
+    ax.set_ylabel("switches (-)")
+    ax2 = ax.twinx()
+    ax2.plot(d, kap, "s--", color=COLORS[1], label="kappa of eq. (51)")
+    ax2.set_ylabel("kappa (-)")
+    lines, lines2 = ax.get_legend_handles_labels(), ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3, which="both")
+    ax.set_title("input quantizer: delta sweep")
+    _save(fig, path)
+    return ("Number of hysteresis-quantizer switches (actuator wear, bandwidth) and the residual kappa of "
+            "eq. (51) against the quantizer density delta. Look at the trade-off: coarser levels switch less "
+            "but enlarge the theoretical residual.")

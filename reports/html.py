@@ -1,0 +1,185 @@
+"""The report page, rendered from the report's JSON data (one source for both).
+
+Every number on the page goes through `fmt`, and every number of
+``report.json`` is shown, so the two cannot disagree.
+"""
+
+import base64
+import html
+import json
+
+__all__ = ["fmt", "render", "numbers"]
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
+padding:0 1em;color:#222;line-height:1.45}
+h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.9em}td,th{border:1px solid #ddd;padding:.25em .5em;
+vertical-align:top;text-align:left}th{background:#f4f4f4}.holds{color:#176c2d;font-weight:bold}
+.fails{color:#b3261e;font-weight:bold}figure{margin:1.5em 0}figcaption{font-size:.9em;color:#444;max-width:760px}
+img{max-width:100%;border:1px solid #eee}code{background:#f4f4f4;padding:0 .2em}details{margin:.3em 0}
+.note{background:#fff8e1;border-left:4px solid #f0b400;padding:.5em 1em}
+"""
+
+
+def fmt(x):
+    """The one number format of the report."""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        return f"{x:.6g}"
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(fmt(v) for v in x) + "]"
+    if x is None:
+        return "n/a"
+    return str(x)
+
+
+def numbers(obj):
+    """Every number (not bool) in a JSON-like object."""
+    if isinstance(obj, bool) or obj is None:
+        return
+    if isinstance(obj, (int, float)):
+        yield obj
+    elif isinstance(obj, dict):
+        for v in obj.values():
+            yield from numbers(v)
+    elif isinstance(obj, (list, tuple)):
+        for v in obj:
+            yield from numbers(v)
+
+
+def _e(text):
+    return html.escape(str(text))
+
+
+def _table(header, rows):
+    out = ["<table><tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr>"]
+    for row in rows:
+        out.append("<tr>" + "".join(f"<td>{cell}</td>" for cell in row) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def _kv(d):
+    return _table(["key", "value"], [[_e(k), _e(fmt(v))] for k, v in d.items()])
+
+
+def render(report, figure_paths):
+    """The self-contained HTML page of `report` (figures embedded as data URIs)."""
+    r = report
+    sc, led, sim = r["scenario"], r["verify"], r["simulation"]
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{_e(r['title'])}</title>"
+             f"<style>{CSS}</style></head><body>", f"<h1>{_e(r['title'])}</h1>",
+             f"<p>{_e(r['summary'])}</p>"]
+
+    parts.append("<h2 id='scenario'>The scenario at a glance</h2>")
+    parts.append(f"<p>{_e(sc['description'])}</p>")
+    parts.append(_table(["AUV", "vehicle", "eta0 (m, rad)", "nu0", "offset d_i (m)", "pinned"],
+                        [[str(k + 1), _e(a["vehicle"]), fmt(a["eta0"]), fmt(a["nu0"]), fmt(a["offset"]),
+                          fmt(a["pinned"])] for k, a in enumerate(sc["agent"])]))
+    parts.append(_table(["section", "values"], [
+        ["graph", _e(f"edges {fmt(sc['graph']['edges'])}, weights {fmt(sc['graph']['weights'])}")],
+        ["gains", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["gains"].items()))],
+        ["measurement quantizer", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["quantizer"]["measurement"].items()))],
+        ["input quantizer", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["quantizer"]["input"].items()))],
+        ["reference", _e(f"position {sc['reference']['position']}, attitude {sc['reference']['attitude']}")],
+        ["observer", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["observer"].items()))],
+        ["simulation", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["simulation"].items()))],
+    ] + ([["disturbance", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["disturbance"].items()))]]
+         if "disturbance" in sc else [])))
+    parts.append(_figure(r["figures"][0], figure_paths))
+
+    parts.append("<h2 id='verdicts'>Verdicts: the claims ledger</h2>")
+    parts.append(f"<p>These are the verdicts of <code>auvsym verify {_e(sc['name'])}</code> (seed {fmt(led['seed'])}, "
+                 f"{fmt(led['samples'])} samples per sampled check). lambda_2 = {fmt(led['lambda_2'])}, "
+                 f"lambda_max = {fmt(led['lambda_max'])}, sigma = {fmt(led['sigma'])}, sigma_max = "
+                 f"{fmt(led['sigma_max'])} (literal eq. (28): {fmt(led['sigma_max_literal'])}), delta = "
+                 f"{fmt(led['delta'])}, l = {fmt(led['l'])}, beta = {fmt(led['beta'])}, kappa = "
+                 f"{fmt(led['kappa'])} (Theorem 1's statement: {fmt(led['kappa_statement'])}), m_bar = "
+                 f"{fmt(led['m_bar'])}, m_low = {fmt(led['m_low'])}. "
+                 f"<b>{'Admissible' if led['admissible'] else 'Not admissible'}</b>; exit code "
+                 f"{fmt(led['exit_code'])}; wall time {fmt(led['wall_time_s'])} s.</p>")
+    rows = []
+    for c in led["checks"]:
+        cls = "holds" if c["holds"] else "fails"
+        cex = ""
+        if c["counterexample"]:
+            cex = ("<details><summary>counterexample</summary>"
+                   + _e("; ".join(f"{k} = {fmt(v)}" for k, v in c["counterexample"].items())) + "</details>")
+        rows.append([f"<code>{_e(c['id'])}</code>", _e(c["claim"]), f"<span class='{cls}'>{'holds' if c['holds'] else 'FAILS'}</span>",
+                     _e(c["reading"]) + " / " + _e(c["method"]),
+                     f"samples {fmt(c['samples'])}, violations {fmt(c['violations'])}, worst margin {_e(fmt(c['worst']))}"
+                     f"<br>{_e(c['detail'])}{cex}"])
+    parts.append(_table(["id", "the paper's claim", "verdict", "reading / method", "evidence"], rows))
+    if led["bounds"]:
+        parts.append("<p>Ultimate bounds: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in _flat(led["bounds"]))) + "</p>")
+    parts.append(f"<p>{_e(led['bounds_reason'])}</p>")
+
+    parts.append("<h2 id='slips'>The paper's slips</h2><ul>")
+    for s in r["slips"]:
+        parts.append(f"<li><b>{_e(s['where'])}</b>: {_e(s['text'])}</li>")
+    parts.append("</ul>")
+
+    parts.append("<h2 id='figures'>Figures like the paper's</h2>")
+    parts.append(f"<p>Simulation: {fmt(sim['steps'])} steps of dt = {fmt(sim['dt'])} s ({fmt(sim['duration'])} s), "
+                 f"integrator {_e(sim['integrator'])}, controller {_e(sim['controller'])} (jit {_e(sim['jit'])}), "
+                 f"{fmt(sim['wall_time_s'])} s wall, {fmt(sim['saved_samples'])} saved samples; completed: "
+                 f"{fmt(sim['completed'])}; steady-state window {fmt(sim['steady_state_window'])} s.</p>")
+    for f in r["figures"][1:5]:
+        parts.append(_figure(f, figure_paths))
+
+    parts.append("<h2 id='bounds'>Bounds against simulation</h2>")
+    parts.append(_figure(r["figures"][5], figure_paths))
+    parts.append(_table(["quantity", "Theorem 1 bound", "the paper's claim", "simulated (final)", "simulated (steady state)"],
+                        [[_e(b["quantity"]), _e(fmt(b["bound"])), _e(fmt(b["paper_claim"])), _e(fmt(b["final"])),
+                          _e(fmt(b["steady_state"]))] for b in r["bounds"]]))
+    parts.append(f"<p class='note'>{_e(r['bounds_note'])}</p>")
+    parts.append("<p>Peak |tau| per AUV and channel: " + _e(fmt(sim["tau_peak"])) + "; hysteresis switches: "
+                 + _e(fmt(sim["switches"])) + "; levels used (Remark 4): " + _e(fmt(sim["levels_used"]))
+                 + "; final metrics: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in sim["final"].items()))
+                 + "; steady-state metrics: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in sim["steady_state"].items()))
+                 + f"; centroid offset of eq. (5) read literally: {fmt(sim['centroid_offset_literal'])} m.</p>")
+
+    parts.append("<h2 id='sweeps'>Sweeps</h2>")
+    sw = r["sweeps"]
+    parts.append(f"<p>{_e(sw['note'])} Horizon {fmt(sw['duration'])} s each.</p>")
+    parts.append(_figure(r["figures"][6], figure_paths))
+    parts.append(_table(["sigma", "steady max |e1| (m)", "steady max |e2| (rad)", "convergence time (s)", "switches", "peak |tau|"],
+                        [[fmt(x["sigma"]), fmt(x["steady_position_error"]), fmt(x["steady_attitude_error"]),
+                          fmt(x["convergence_time"]), fmt(x["switches"]), fmt(x["tau_peak"])] for x in sw["sigma"]]))
+    parts.append(_figure(r["figures"][7], figure_paths))
+    parts.append(_table(["delta", "kappa", "switches", "steady max |e1| (m)", "steady max |e2| (rad)", "convergence time (s)", "peak |tau|"],
+                        [[fmt(x["delta"]), fmt(x["kappa"]), fmt(x["switches"]), fmt(x["steady_position_error"]),
+                          fmt(x["steady_attitude_error"]), fmt(x["convergence_time"]), fmt(x["tau_peak"])]
+                         for x in sw["delta"]]))
+
+    parts.append("<h2 id='plausibility'>Physical plausibility</h2>")
+    pl = r["plausibility"]
+    parts.append(f"<p class='note'>{_e(pl['statement'])}</p>")
+    parts.append(_table(["channel", "peak |tau| (max over AUVs)", "vehicle capability", "ratio"],
+                        [[_e(c["channel"]), fmt(c["peak"]), fmt(c["limit"]), fmt(c["ratio"])] for c in pl["channels"]]))
+    parts.append(f"<p>Peak surge speed {fmt(pl['peak_surge_speed'])} m/s against {fmt(pl['speed_limit'])} m/s.</p>")
+    parts.append(_figure(r["figures"][8], figure_paths))
+
+    parts.append("<h2 id='stamp'>Reproducibility</h2>")
+    parts.append(_kv(r["stamp"]))
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def _flat(d, prefix=""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flat(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def _figure(f, paths):
+    data = base64.b64encode(paths[f["file"]].read_bytes()).decode()
+    return (f"<figure id='{_e(f['file'].rsplit('.', 1)[0])}'><img alt='{_e(f['title'])}' "
+            f"src='data:image/png;base64,{data}'><figcaption><b>{_e(f['title'])}.</b> {_e(f['caption'])}"
+            f"</figcaption></figure>")

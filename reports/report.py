@@ -1,0 +1,244 @@
+"""Assemble the report: the ledger, the simulation and the sweeps side by side.
+
+`build_report` takes results computed elsewhere (the CLI runs ``verify`` and
+``simulate`` exactly as those commands do), draws the figures and writes
+``report.json``, the PNG figures and a self-contained ``index.html``. The
+page is rendered from the JSON data; ``index.html`` is written last, under a
+temporary name, so a run that fails leaves no page that looks complete.
+"""
+
+import datetime
+import json
+import os
+import platform
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+import auvsym
+
+from . import figures
+from .html import render
+from .sweeps import BAND
+
+__all__ = ["build_report", "MARKER", "check_out_dir", "PAPER_CLAIMS"]
+
+#: File that marks a directory as an auvsym report directory.
+MARKER = ".auvsym-report"
+#: The paper's numeric claims of section 4.
+PAPER_CLAIMS = {"position": 0.05, "attitude": 0.02}
+_CHANNELS = ["X (surge force)", "Y (sway force)", "Z (heave force)", "K (roll moment)",
+             "M (pitch moment)", "N (yaw moment)"]
+
+
+def check_out_dir(out):
+    """Refuse an existing directory that is not a report directory.
+
+    Returns True if `out` may be used. Creates it and its marker otherwise.
+    """
+    out = Path(out)
+    if out.exists():
+        # a report directory, or the default auvsym-out/<scenario>/ holding only
+        # what auvsym simulate / codegen put there
+        if not out.is_dir():
+            return False
+        entries = {p.name for p in out.iterdir()}
+        if MARKER not in entries and not entries <= {"simulation", "codegen"}:
+            return False
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("auvsym report directory\n")
+    for name in ("index.html", "report.json"):
+        (out / name).unlink(missing_ok=True)
+    return True
+
+
+def _edge_norm(scenario, e1):
+    """(Sum over edges of |e1i - e1j|^2)^(1/2) with weights: |e_cc|, shape (N,)."""
+    B = scenario.graph.incidence
+    ecc = np.einsum("nk,tnc->tkc", B, e1)
+    return np.sqrt((ecc ** 2).sum(axis=(1, 2)))
+
+
+def _bound_rows(scenario, led, data, summary):
+    b = led["bounds"] or {}
+    ss_mask = data["t"] >= summary["steady_state_window"][0] - 1e-12
+    M = [np.array(a.model.M) for a in scenario.agents]
+
+    def fin_ss(x):
+        return float(x[-1]), float(x[ss_mask].max()) if ss_mask.any() else None
+
+    ecc = _edge_norm(scenario, data["e1"])
+    e2 = np.sqrt((data["e2"] ** 2).sum(axis=(1, 2)))
+    ev = np.sqrt((data["e_v"] ** 2).sum(axis=(1, 2)))
+    rows = []
+    for name, arr, key in (("|e_cc| (m), eq. (60)", ecc, "e_cc"), ("(sum |e2i|^2)^1/2 (rad), eq. (61)", e2, "e2"),
+                           ("(sum |e_vi|^2)^1/2 (m/s, rad/s), eq. (62)", ev, "e_v"),
+                           ("V3, eq. (58)", data["V3"], "V3")):
+        f, s = fin_ss(arr)
+        rows.append({"quantity": name, "bound": b.get(key), "paper_claim": None, "final": f, "steady_state": s})
+    rows.append({"quantity": "max_i |e1i| (m), section 4", "bound": None, "paper_claim": PAPER_CLAIMS["position"],
+                 "final": summary["final"]["position_error_max"],
+                 "steady_state": summary["steady_state"]["position_error_max"]})
+    rows.append({"quantity": "max_i |e2i| (rad), section 4", "bound": None, "paper_claim": PAPER_CLAIMS["attitude"],
+                 "final": summary["final"]["attitude_error_max"],
+                 "steady_state": summary["steady_state"]["attitude_error_max"]})
+    rows.append({"quantity": "formation error, eq. (4) (m)", "bound": b.get("delta_theorem"), "paper_claim": None,
+                 "final": summary["final"]["formation_error_max"],
+                 "steady_state": summary["steady_state"]["formation_error_max"]})
+    rows.append({"quantity": "centroid error, eq. (5) (m)", "bound": b.get("delta_theorem"), "paper_claim": None,
+                 "final": summary["final"]["centroid_error"], "steady_state": summary["steady_state"]["centroid_error"]})
+    return rows
+
+
+def _slips(scenario, led, summary):
+    checks = {c["id"]: c for c in led["checks"]}
+    out = [
+        {"where": "P2 (section 2.1)", "text": "x^T (M - 2C) x = 0 is false for every x != 0 (x^T M x > 0); the intended "
+                                             "property is M_dot - 2C skew, i.e. C + C^T = 0 for constant M."},
+        {"where": "eq. (8)", "text": "|Q(u) - u| <= sigma/2 is false; the log quantizer satisfies |Q(u) - u| <= sigma |u| "
+                                     "outside its dead zone."},
+        {"where": "eq. (9)", "text": "read literally (switching on sign(u_dot)) the hysteresis chatters on a noisy input; "
+                                     "auvsym implements it as a state machine, with the zero band [0, u_min) so that "
+                                     "Lemma 1 (10) also holds at |u| = u_min."},
+        {"where": "eq. (28)", "text": "uses lambda_min(L), which is 0 for every graph; the derivation needs lambda_2(L). "
+                                      f"Here sigma_max = {led['sigma_max']:.6g} (literal {led['sigma_max_literal']:.6g}), "
+                                      f"sigma = {led['sigma']:.6g}."},
+        {"where": "Theorem 1", "text": "kappa drops the factor 6 of eq. (51) on the tau_min term; the statement reuses delta "
+                                       "for the ultimate bound and the quantizer parameter."},
+        {"where": "eqs. (36), (49)", "text": "tau appears on both sides; it has a unique solution only for delta < 1/x* = "
+                                             "0.833557 (x* tanh x* = 1), solved exactly here. (36) writes 1 with five ones."},
+        {"where": "eq. (21)", "text": "the left-hand side is the derivative of the velocity estimate, not of the position "
+                                      "estimate."},
+        {"where": "section 4", "text": "the text gives d2 = [10, 110, 0] once and [10, -10, 0] once; the latter is used."},
+        {"where": "eq. (5)", "text": "the centroid is compared with eta1d, but the offsets do not sum to zero: read literally "
+                                     f"the centroid stays {summary['centroid_offset_literal']:.4g} m away; auvsym reports "
+                                     "|mean e1i| as the centroid error."},
+        {"where": "eqs. (18)-(36)", "text": "under the logarithmic quantizer the consensus term jumps, so alpha is "
+                                            "discontinuous and its derivative (used in (49)) has impulses the backstepping "
+                                            "argument ignores; they appear as force spikes."},
+    ]
+    if not checks["eq30"]["holds"]:
+        out.append({"where": "eqs. (27), (30)", "text": "the cross term is written Q(e1i - e1j)^T Delta_i, the exact derivative of "
+                                                        "V1 has (e1i - e1j)^T Delta_i: " + checks["eq30"]["detail"]})
+    if not checks["eq54"]["holds"]:
+        out.append({"where": "eq. (54)", "text": checks["eq54"]["detail"]})
+    if not checks["sampling-period"]["holds"]:
+        out.append({"where": "sampled data", "text": checks["sampling-period"]["detail"]})
+    out.append({"where": "continuous-time analysis", "text": "the proof is in continuous time; a digital controller "
+                                                            "holds tau over dt. " + checks["sampling-period"]["detail"]})
+    return out
+
+
+def _plausibility(scenario, data, summary):
+    lim = scenario.agents[0].model.limits
+    peak = np.array(summary["tau_peak"]).max(axis=0)
+    limits = (list(lim.force) + list(lim.moment)) if lim else [None] * 6
+    chans = [{"channel": c, "peak": float(p), "limit": l, "ratio": (float(p / l) if l else None)}
+             for c, p, l in zip(_CHANNELS, peak, limits)]
+    surge = float(np.abs(data["nu"][:, :, 0]).max())
+    worst = max((c for c in chans if c["ratio"]), key=lambda c: c["ratio"], default=None)
+    if worst is None:
+        statement = "The vehicle file gives no actuation limits; peaks are listed without comparison."
+    else:
+        statement = (f"The controller commands up to {worst['peak']:.4g} in {worst['channel']}, {worst['ratio']:.3g} times "
+                     f"what a {scenario.agents[0].model.name}-class vehicle can produce ({worst['limit']:g}). The model "
+                     f"is fully actuated and unconstrained, as in the paper: with k_ev = {scenario.gains.k_ev:g} and initial "
+                     f"errors of tens of metres the commanded forces are not physical, so the simulated accuracy says "
+                     f"nothing about a real REMUS-class vehicle. Peak surge speed {surge:.3g} m/s against "
+                     f"{lim.speed:g} m/s.")
+    return {"statement": statement, "channels": chans, "peak_surge_speed": surge,
+            "speed_limit": lim.speed if lim else None}
+
+
+def build_report(scenario, ledger_json, theorem, sim, sweeps, out_dir, progress=None):
+    """Write ``report.json``, the figures and ``index.html`` into `out_dir`.
+
+    Parameters
+    ----------
+    ledger_json : dict
+        ``Ledger.to_json()`` of the verify run (not recomputed).
+    theorem : verification.theorem.Theorem1
+        For the envelope of eq. (57).
+    sim : auvsym.simulation.SimulationResult
+    sweeps : dict
+        ``{"sigma": rows, "delta": rows, "duration": s, "note": str}``.
+
+    Returns
+    -------
+    pathlib.Path
+        The ``index.html`` written.
+    """
+    out = Path(out_dir)
+    say = progress or (lambda _: None)
+    data, summary = sim.data, sim.summary
+    say("figures")
+    specs = [
+        ("fig_graph.png", "Communication graph", lambda p: figures.graph_figure(scenario, p)),
+        ("fig4_paths.png", "Fig. 4: paths and formation", lambda p: figures.paths_figure(scenario, data, p)),
+        ("fig5_coordination.png", "Fig. 5: coordination errors", lambda p: figures.coordination_figure(scenario, data, p)),
+        ("fig6_position_errors.png", "Fig. 6: position errors", lambda p: figures.position_error_figure(scenario, data, p)),
+        ("fig7_attitude_errors.png", "Fig. 7: attitude errors", lambda p: figures.attitude_error_figure(scenario, data, p)),
+        ("fig_V3_envelope.png", "V3 against eq. (57)", lambda p: figures.lyapunov_figure(theorem, data, p)),
+        ("fig_sweep_sigma.png", "sigma sweep", lambda p: figures.sigma_sweep_figure(sweeps["sigma"], theorem, p)),
+        ("fig_sweep_delta.png", "delta sweep", lambda p: figures.delta_sweep_figure(sweeps["delta"], p)),
+        ("fig_forces.png", "Commanded forces against capability", lambda p: figures.force_figure(scenario, data, p)),
+    ]
+    figs, paths = [], {}
+    for name, title, draw in specs:
+        paths[name] = out / name
+        figs.append({"file": name, "title": title, "caption": draw(paths[name])})
+    led = ledger_json
+    ss = summary["steady_state"]
+    verdict = (f"Scenario {scenario.name}: eq. (28) is {'satisfied' if led['admissible'] else 'violated'} "
+               f"(sigma = {led['sigma']:.6g}, sigma_max = {led['sigma_max']:.6g}); "
+               f"{len(led['failed'])} corrected claim(s) fail on samples ({', '.join(led['failed']) or 'none'}). "
+               f"In simulation the steady-state errors are {ss['position_error_max']:.4g} m and "
+               f"{ss['attitude_error_max']:.4g} rad against the paper's {PAPER_CLAIMS['position']} m and "
+               f"{PAPER_CLAIMS['attitude']} rad (band {BAND} m for convergence times).")
+    report = {
+        "title": f"auvsym report: {scenario.name}",
+        "summary": verdict,
+        "scenario": scenario.to_dict(),
+        "verify": led,
+        "simulation": summary,
+        "bounds": _bound_rows(scenario, led, data, summary),
+        "bounds_note": ("Theorem 1's bounds (60)-(62) apply: compare them with the simulated values." if theorem.applicable
+                        else f"Theorem 1's bounds do not apply: {theorem.reason}. Only the paper's numeric claims are "
+                             f"compared."),
+        "slips": _slips(scenario, led, summary),
+        "sweeps": sweeps,
+        "plausibility": _plausibility(scenario, data, summary),
+        "figures": figs,
+        "stamp": {"auvsym": auvsym.__version__, "casadi": ca.__version__, "numpy": np.__version__,
+                  "python": platform.python_version(), "scenario": scenario.name,
+                  "scenario_digest": scenario.digest, "seed": led["seed"], "samples": led["samples"],
+                  "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")},
+    }
+    text = json.dumps(_clean(report), indent=1, allow_nan=False)
+    report = json.loads(text)
+    _write(out / "report.json", text + "\n")
+    say("index.html")
+    _write(out / "index.html", render(report, paths))
+    return out / "index.html"
+
+
+def _clean(obj):
+    """JSON-safe copy: non-finite floats become None, tuples and arrays lists."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def _write(path, text):
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
