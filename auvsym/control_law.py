@@ -45,9 +45,10 @@ def _x_star():
 X_STAR = _x_star()
 #: ``1 / X_STAR = 0.833557``: eq. (49) has a unique solution iff ``delta < DELTA_MAX``.
 DELTA_MAX = 1.0 / X_STAR
-#: Fixed Newton iterations of `solve_tau` (10 reach 6e-16 relative residual
-#: over delta in [0, 0.8335] on 2e6 extreme samples; 12 for margin).
-NEWTON_ITERATIONS = 12
+#: Fixed Newton iterations of `solve_tau`: 10 reach 6e-16 relative residual
+#: over delta in [0, 0.8335] on 2e6 extreme samples (8 leave 6e-12 near the
+#: limit; tests check 1e-12 on every call).
+NEWTON_ITERATIONS = 10
 
 #: (name, size, unit, meaning) of the controller inputs, SPEC section 6.
 INPUTS = (
@@ -97,11 +98,14 @@ def solve_tau(A, e_v, epsilon, delta, iterations=NEWTON_ITERATIONS):
     -------
     tau : casadi SX, shape (6,)
     """
-    b = A * e_v / epsilon
+    # reciprocals of the scalars once, so the six channels multiply (divisions
+    # are as dear as tanh in the generated C)
+    r_plus, r_minus = 1 / (1 + delta), 1 / (1 - delta)
+    b = A * e_v * (1 / epsilon)
     s = ca.if_else(b < 0, -1, 1)
     bb = ca.fabs(b)
-    lo, hi = bb / (1 + delta), bb / (1 - delta)
-    y = bb / (1 + s * delta * ca.tanh(bb / (1 + s * delta)))
+    lo, hi = bb * r_plus, bb * r_minus
+    y = bb / (1 + s * delta * ca.tanh(bb * ca.if_else(b < 0, r_minus, r_plus)))
     y = ca.fmin(ca.fmax(y, lo), hi)
     for _ in range(iterations):
         th = ca.tanh(y)
@@ -150,7 +154,7 @@ def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offse
     Xi = ca.vertcat(ca.mtimes(R.T, consensus), ca.mtimes(euler_T_inv(eta2).T, e2))  # (40)
     M = ca.DM(vehicle.M)
     A = (ca.mtimes(M, alpha_dot) + ca.mtimes(vehicle.C(nu), nu) + ca.mtimes(vehicle.D(nu), nu)
-         + vehicle.g(eta) - Xi - k_ev * e_v - tau_min * ca.tanh(e_v / epsilon))
+         + vehicle.g(eta) - Xi - k_ev * e_v - tau_min * ca.tanh(e_v * (1 / epsilon)))
     tau = solve_tau(A, e_v, epsilon, delta, iterations)              # (49)
     return {"tau": tau, "e_v": e_v, "alpha": alpha, "alpha_dot": alpha_dot,
             "e1": e1, "e2": e2, "Xi": Xi, "A": A}

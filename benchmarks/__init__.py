@@ -1,0 +1,1 @@
+"""Benchmarks of auvsym against a plain NumPy baseline (``python -m benchmarks``)."""

@@ -1,0 +1,305 @@
+"""The benchmark suite: each figure side by side with the NumPy baseline,
+both sides interleaved within one run, medians with min/max over repeats."""
+
+import datetime
+import json
+import os
+import platform
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+import auvsym
+from auvsym.closed_loop import FleetClosedLoop
+from auvsym.control_law import controller_function
+from auvsym.scenario import load_scenario
+from auvsym.simulation import FleetSimulator, _BufferedRunner, simulate
+
+from . import baseline as bl
+
+HERE = Path(__file__).parent
+RESULTS = HERE / "results.json"
+
+
+def _stats(samples):
+    return {"min": min(samples), "median": statistics.median(samples), "max": max(samples),
+            "repeats": len(samples)}
+
+
+def _say(text):
+    print(f"benchmarks: {text}", file=sys.stderr, flush=True)
+
+
+def _interleave(funcs, repeats):
+    """Time each function once per round, rounds interleaved; seconds per call."""
+    times = {name: [] for name in funcs}
+    for _ in range(repeats):
+        for name, (f, calls) in funcs.items():
+            t0 = time.perf_counter()
+            f()
+            times[name].append((time.perf_counter() - t0) / calls)
+    return times
+
+
+# ----- controller ---------------------------------------------------------------
+
+def controller_figures(work, quick):
+    sc = load_scenario("paper")
+    from codegen import compile_shared, generate
+    t0 = time.perf_counter()
+    gen = generate(sc, out_dir=work / "codegen")
+    t_gen = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    so = compile_shared(gen)
+    t_compile = time.perf_counter() - t0
+    exe = work / "bench_controller"
+    subprocess.run([shutil.which("cc"), "-std=c99", "-O2", "-ffp-contract=off", f"-I{gen.out_dir}",
+                    str(HERE / "bench_controller.c"), str(gen.files["api_c"]), str(gen.files["c"]),
+                    "-o", str(exe), "-lm"], check=True, capture_output=True)
+    args = [np.array([10, -12, 10, 0.1, 0.2, 0.3]), np.array([0.5, 0.1, 0.1, 0.01, 0.02, 0.03]),
+            np.array([0.1, 0.2, 0.3]), np.zeros(3), np.array([0, 0, 0, 1, 0, 0.05, 0, 0, 0.0]),
+            np.array([0, 0, 0.1, 0, 0, 0.025, 0, 0, 0.0]), np.array([10, 10, 0.0]), sc.gains_vector()]
+
+    keep = []  # the buffers and arrays must outlive the triggers (CasADi holds raw pointers)
+
+    def buffered(f):
+        buf, trig = f.buffer()
+        ins = [a.copy() for a in args]
+        outs = [np.zeros(6) for _ in range(3)]
+        for k, a in enumerate(ins):
+            buf.set_arg(k, memoryview(a))
+        for k, o in enumerate(outs):
+            buf.set_res(k, memoryview(o))
+        keep.append((buf, ins, outs))
+        return trig
+    ext, vm = ca.external(gen.prefix, str(so)), controller_function(sc.agents[0].model)
+    trig_c, trig_vm = buffered(ext), buffered(vm)
+    veh = bl.BaselineVehicle(sc.agents[0].model)
+    n_py, n_np = (20000, 2000) if quick else (100000, 10000)
+
+    def loop(trig, n):
+        def run():
+            for _ in range(n):
+                trig()
+        return run
+
+    def numpy_run():
+        for _ in range(n_np):
+            bl.controller(veh, *args)
+    repeats = 3 if quick else 7
+    t = _interleave({"buffer_c": (loop(trig_c, n_py), n_py), "buffer_vm": (loop(trig_vm, n_py // 5), n_py // 5),
+                     "numpy": (numpy_run, n_np)}, repeats)
+    out = subprocess.run([str(exe), str(200000 if quick else 1000000), str(repeats)], capture_output=True,
+                         text=True, check=True)
+    t["c_loop"] = [float(x) * 1e-9 for x in out.stdout.split()]
+    figs = {f"controller_{k}_us": _stats([x * 1e6 for x in v]) for k, v in t.items()}
+    med = {k: statistics.median(v) for k, v in t.items()}
+    figs["controller_ratio_numpy_over_c_loop"] = med["numpy"] / med["c_loop"]
+    figs["controller_ratio_numpy_over_buffer_c"] = med["numpy"] / med["buffer_c"]
+    figs["controller_instructions"] = gen.manifest["instructions"]
+    figs["codegen_generate_s"] = t_gen
+    figs["codegen_compile_s"] = t_compile
+    return figs, (gen.prefix, str(so))
+
+
+# ----- simulation ---------------------------------------------------------------
+
+def _step_cost(sc, lib, steps, repeats):
+    """Per-step seconds of the compiled chunk (compile excluded)."""
+    ext = [ca.external(lib[0], lib[1])] * sc.n
+    sim = FleetSimulator(sc, ext, "c", jit=True, libraries=[lib[1]])
+    step = sim.step_function()
+    run = _BufferedRunner(sim.chunk_runner(step, steps), sim, steps)
+    z, w = sim.initial_state(), np.zeros((sim.nw, steps))
+    run(z, w)  # warm up
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run(z, w)
+        out.append((time.perf_counter() - t0) / steps)
+    return out
+
+
+def simulation_figures(lib, quick):
+    sc = load_scenario("paper")
+    fleet = bl.BaselineFleet(sc, bl.paper_reference)
+    x0 = FleetClosedLoop(sc).initial_state
+    steps_bl = 300 if quick else 2000
+    repeats = 3 if quick else 5
+    ours = _step_cost(sc, lib, 2000, repeats)
+    theirs = []
+    for _ in range(repeats):  # interleaved with ours above per repeat is not possible (compile); alternate runs
+        t0 = time.perf_counter()
+        fleet.run(x0, 1e-4, steps_bl)
+        theirs.append((time.perf_counter() - t0) / steps_bl)
+        ours += _step_cost_once(sc, lib)
+    figs = {"step_auvsym_us": _stats([x * 1e6 for x in ours]), "step_numpy_us": _stats([x * 1e6 for x in theirs]),
+            "step_ratio": statistics.median(theirs) / statistics.median(ours)}
+    # whole simulations over the same horizon, with everything included (codegen, compile, run)
+    horizon = 0.5 if quick else 5.0
+    ext = [ca.external(lib[0], lib[1])] * sc.n
+    t0 = time.perf_counter()
+    simulate(sc, controllers=ext, controller_label="c", libraries=[lib[1]], duration=horizon, jit=True)
+    t_ours = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fleet.run(x0, 1e-4, int(round(horizon / 1e-4)))
+    t_theirs = time.perf_counter() - t0
+    figs.update({"horizon_s": horizon, "sim_horizon_auvsym_s": t_ours, "sim_horizon_numpy_s": t_theirs,
+                 "sim_horizon_ratio": t_theirs / t_ours})
+    # the full paper scenario as the CLI runs it (controller codegen and compile included)
+    if not quick:
+        t0 = time.perf_counter()
+        res = subprocess.run([sys.executable, "-m", "auvsym", "simulate", "paper", "--json", "--out",
+                              str(Path(tempfile.mkdtemp()) / "sim")], capture_output=True, text=True, check=True)
+        figs["paper_60s_cli_wall_s"] = time.perf_counter() - t0
+        figs["paper_60s_loop_wall_s"] = json.loads(res.stdout)["wall_time_s"]
+        figs["paper_60s_numpy_extrapolated_s"] = statistics.median(theirs) * 600_000
+    figs["paper_peak_rss_mb"] = _peak_memory(2.0 if quick else 60.0)
+    return figs
+
+
+def _step_cost_once(sc, lib):
+    return _step_cost(sc, lib, 2000, 1)
+
+
+def _peak_memory(duration):
+    code = ("import resource, sys; from auvsym.cli import main; "
+            f"main(['simulate', 'paper', '--duration', '{duration}', '--out', sys.argv[1]]); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    out = subprocess.run([sys.executable, "-c", code, tempfile.mkdtemp()], capture_output=True, text=True, check=True)
+    return int(out.stdout.split()[-1]) / 1024.0
+
+
+# ----- verification -------------------------------------------------------------
+
+def verification_figures(quick):
+    from verification import theorem1
+    from verification.lyapunov import FleetLyapunov
+    from verification.samplers import fleet_samples
+    sc = load_scenario("paper")
+    fl = FleetLyapunov(sc, theorem1(sc))
+    n = 10_000
+    s = fleet_samples(np.random.default_rng(0), sc, n)
+    fl.evaluate(s)  # warm
+    fleet = bl.BaselineFleet(sc, bl.paper_reference)
+    n_bl = 100 if quick else 500
+    xs = fl.evaluate({k: v[:n_bl] for k, v in s.items()})["x"]
+
+    def ours():
+        fl.evaluate(s)
+
+    def theirs():
+        for k in range(n_bl):
+            fleet.v3_dot(xs[k], s["t"][k], np.zeros(18))
+    t = _interleave({"auvsym": (ours, n), "numpy": (theirs, n_bl)}, 3 if quick else 5)
+    figs = {"verify_V3dot_samples_per_s_auvsym": _stats([1 / x for x in t["auvsym"]]),
+            "verify_V3dot_samples_per_s_numpy": _stats([1 / x for x in t["numpy"]]),
+            "verify_V3dot_ratio": statistics.median(t["numpy"]) / statistics.median(t["auvsym"])}
+    t0 = time.perf_counter()
+    from verification import verify
+    verify(sc, samples=10_000, seed=0)
+    figs["verify_paper_10k_all_checks_s"] = time.perf_counter() - t0
+    return figs
+
+
+# ----- scaling ------------------------------------------------------------------
+
+def scenario_n(n, graph, work):
+    rng = np.random.default_rng(n)
+    if graph == "ring":
+        edges = [[k + 1, (k + 1) % n + 1] for k in range(n)]
+    else:  # random sparse: a random spanning tree plus n/2 extra edges
+        perm = rng.permutation(n)
+        edges = [[int(perm[k]) + 1, int(perm[rng.integers(0, k)]) + 1] for k in range(1, n)]
+        seen = {tuple(sorted(e)) for e in edges}
+        while len(edges) < n - 1 + n // 2:
+            i, j = rng.choice(n, 2, replace=False)
+            if tuple(sorted((i + 1, j + 1))) not in seen:
+                seen.add(tuple(sorted((i + 1, j + 1))))
+                edges.append([int(i) + 1, int(j) + 1])
+    ang = 2 * np.pi * np.arange(n) / n
+    agents = "".join(f"[[agent]]\neta0 = [{20 * np.cos(a):.3f}, {20 * np.sin(a):.3f}, 0, 0, 0, 0]\n"
+                     f"offset = [{10 * np.cos(a):.3f}, {10 * np.sin(a):.3f}, 0]\n" for a in ang)
+    text = (f'name = "{graph}{n}"\n{agents}[graph]\nedges = {edges}\n[gains]\nk_e1 = 0.5\nk_e2 = 1.0\n'
+            f'k_ev = 1000.0\n[quantizer.measurement]\nkind = "logarithmic"\nsigma = 0.4\n'
+            f'[quantizer.input]\nkind = "hysteresis"\ndelta = 0.2\n[simulation]\nduration = 1.0\n')
+    path = work / f"{graph}{n}.toml"
+    path.write_text(text)
+    return load_scenario(str(path))
+
+
+def scaling_figures(lib, work, quick):
+    from verification import theorem1
+    from verification.lyapunov import FleetLyapunov
+    from verification.samplers import fleet_samples
+    ns_sim = (3, 10) if quick else (3, 10, 30, 100, 300)
+    ns_ver = (3, 10) if quick else (3, 10, 30, 100)
+    figs = {}
+    for graph in ("ring", "random"):
+        for n in ns_sim:
+            _say(f"scaling: simulation step, {graph} n = {n}")
+            sc = scenario_n(n, graph, work)
+            t = _step_cost(sc, lib, 200 if n >= 100 else 1000, 3)
+            figs[f"scaling_step_{graph}_n{n}_us"] = _stats([x * 1e6 for x in t])
+        for n in ns_ver:
+            _say(f"scaling: verification, {graph} n = {n}")
+            sc = scenario_n(n, graph, work)
+            fl = FleetLyapunov(sc, theorem1(sc))
+            size = 2000 if n <= 10 else 200
+            s = fleet_samples(np.random.default_rng(0), sc, size)
+            t0 = time.perf_counter()
+            fl.function  # build
+            build = time.perf_counter() - t0
+            t = _interleave({"v": (lambda: fl.evaluate(s), size)}, 2)["v"]
+            figs[f"scaling_verify_{graph}_n{n}_samples_per_s"] = _stats([1 / x for x in t])
+            figs[f"scaling_verify_{graph}_n{n}_build_s"] = build
+    return figs
+
+
+# ----- driver -------------------------------------------------------------------
+
+def run(quick=False):
+    start = time.perf_counter()
+    work = Path(tempfile.mkdtemp(prefix="auvsym-bench-"))
+    figs = {}
+    _say("controller (C loop, Function.buffer(), CasADi VM, NumPy)")
+    f, lib = controller_figures(work, quick)
+    figs.update(f)
+    _say("closed-loop step and simulation (auvsym against NumPy)")
+    figs.update(simulation_figures(lib, quick))
+    _say("verification throughput")
+    figs.update(verification_figures(quick))
+    figs.update(scaling_figures(lib, work, quick))
+    result = {
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "quick": quick, "wall_time_s": time.perf_counter() - start,
+        "machine": {"platform": platform.platform(), "processor": platform.machine(), "cpus": os.cpu_count(),
+                    "python": platform.python_version()},
+        "versions": {"auvsym": auvsym.__version__, "casadi": ca.__version__, "numpy": np.__version__},
+        "figures": figs,
+    }
+    tmp = RESULTS.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    os.replace(tmp, RESULTS)
+    print(table(result))
+    return result
+
+
+def table(result):
+    lines = [f"auvsym benchmarks ({'quick' if result['quick'] else 'full'}, {result['date']}, "
+             f"{result['machine']['cpus']} cpus, {result['wall_time_s']:.0f} s)", "",
+             f"{'figure':<52}{'median':>14}{'min':>12}{'max':>12}"]
+    for name, v in result["figures"].items():
+        if isinstance(v, dict):
+            lines.append(f"{name:<52}{v['median']:>14.4g}{v['min']:>12.4g}{v['max']:>12.4g}")
+        else:
+            lines.append(f"{name:<52}{v:>14.4g}")
+    return "\n".join(lines)
