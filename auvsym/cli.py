@@ -9,6 +9,7 @@ above it (verification, codegen, reports).
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from .errors import AuvsymError, AuvsymRuntimeError
@@ -268,7 +269,7 @@ def cmd_report(args):
     if not check_out_dir(out):
         raise UsageError(f"--out {str(out)!r}: exists and is not an auvsym report directory (no {MARKER}); "
                          f"refusing to overwrite it")
-    start = __import__("time").perf_counter()
+    start = time.perf_counter()
     ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
     _progress("compiling the controllers")
     compiled = compiled_controllers(scenario, out / "simulation" / "controller")
@@ -282,7 +283,7 @@ def cmd_report(args):
               "note": ("Each point is a simulation of the scenario with only sigma (first table) or delta "
                        "(second) changed, the generated C in the loop; steady state is the last 10 % of the horizon.")}
     index = build_report(scenario, ledger.to_json(), ledger.theorem, sim, sweeps, out, progress=_progress)
-    print(f"report written to {index} ({__import__('time').perf_counter() - start:.0f} s); "
+    print(f"report written to {index} ({time.perf_counter() - start:.0f} s); "
           f"verdicts: {len(ledger.failed)} corrected claim(s) fail ({', '.join(c.id for c in ledger.failed) or 'none'}), "
           f"admissible: {ledger.admissible}")
     return EXIT_OK

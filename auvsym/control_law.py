@@ -174,5 +174,7 @@ def controller_function(vehicle, name="auvsym_controller"):
     """
     syms = controller_symbols()
     out = control_law(vehicle, *syms)
-    return ca.Function(name, syms, [out[n] for n, *_ in OUTPUTS],
+    # common subexpressions (the rotation and Euler matrices built for alpha and
+    # again inside J(eta) for alpha_dot) computed once: fewer VM instructions
+    return ca.Function(name, syms, ca.cse([out[n] for n, *_ in OUTPUTS]),
                        [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])

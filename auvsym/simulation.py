@@ -20,7 +20,6 @@ so the summary does not depend on what is saved.
 import dataclasses
 import json
 import os
-import sys
 import time
 from pathlib import Path
 

@@ -5,7 +5,6 @@ import datetime
 import json
 import os
 import platform
-import resource
 import shutil
 import statistics
 import subprocess
@@ -112,12 +111,16 @@ def controller_figures(work, quick):
 
 # ----- simulation ---------------------------------------------------------------
 
-def _step_cost(sc, lib, steps, repeats):
-    """Per-step seconds of the compiled chunk (compile excluded)."""
+def _step_cost(sc, lib, steps, repeats, jit=True, compile_time=None):
+    """Per-step seconds of the chunk (compile excluded): compiled and linked
+    with the C controllers (jit), or the C controllers called from the CasADi VM."""
     ext = [ca.external(lib[0], lib[1])] * sc.n
-    sim = FleetSimulator(sc, ext, "c", jit=True, libraries=[lib[1]])
+    sim = FleetSimulator(sc, ext, "c", jit=jit, libraries=[lib[1]])
     step = sim.step_function()
+    t0 = time.perf_counter()
     run = _BufferedRunner(sim.chunk_runner(step, steps), sim, steps)
+    if compile_time is not None:
+        compile_time.append(time.perf_counter() - t0)
     z, w = sim.initial_state(), np.zeros((sim.nw, steps))
     run(z, w)  # warm up
     out = []
@@ -240,20 +243,31 @@ def scaling_figures(lib, work, quick):
     from verification import theorem1
     from verification.lyapunov import FleetLyapunov
     from verification.samplers import fleet_samples
-    ns_sim = (3, 10) if quick else (3, 10, 30, 100, 300)
+    # the compiled chunk's C grows with n and gcc -O2 time with it (n = 100 took
+    # over 5 minutes): compiled up to n = 30, uncompiled (C controllers from the
+    # CasADi VM) up to 300
+    ns_jit = (3, 10) if quick else (3, 10, 30)
+    ns_vm = (3, 10) if quick else (3, 10, 30, 100, 300)
     ns_ver = (3, 10) if quick else (3, 10, 30, 100)
     figs = {}
     for graph in ("ring", "random"):
-        for n in ns_sim:
-            _say(f"scaling: simulation step, {graph} n = {n}")
+        for n in ns_jit:
+            _say(f"scaling: compiled simulation step, {graph} n = {n}")
             sc = scenario_n(n, graph, work)
-            t = _step_cost(sc, lib, 200 if n >= 100 else 1000, 3)
+            ct = []
+            t = _step_cost(sc, lib, 1000, 3, jit=True, compile_time=ct)
             figs[f"scaling_step_{graph}_n{n}_us"] = _stats([x * 1e6 for x in t])
+            figs[f"scaling_step_{graph}_n{n}_compile_s"] = ct[0]
+        for n in ns_vm:
+            _say(f"scaling: uncompiled simulation step, {graph} n = {n}")
+            sc = scenario_n(n, graph, work)
+            t = _step_cost(sc, lib, 100 if n >= 100 else 500, 3, jit=False)
+            figs[f"scaling_step_vm_{graph}_n{n}_us"] = _stats([x * 1e6 for x in t])
         for n in ns_ver:
             _say(f"scaling: verification, {graph} n = {n}")
             sc = scenario_n(n, graph, work)
             fl = FleetLyapunov(sc, theorem1(sc))
-            size = 2000 if n <= 10 else 200
+            size = 2000 if n <= 10 else (200 if n <= 30 else 50)
             s = fleet_samples(np.random.default_rng(0), sc, size)
             t0 = time.perf_counter()
             fl.function  # build

@@ -6,7 +6,6 @@ Every number on the page goes through `fmt`, and every number of
 
 import base64
 import html
-import json
 
 __all__ = ["fmt", "render", "numbers"]
 

@@ -63,7 +63,6 @@ def _edge_norm(scenario, e1):
 def _bound_rows(scenario, led, data, summary):
     b = led["bounds"] or {}
     ss_mask = data["t"] >= summary["steady_state_window"][0] - 1e-12
-    M = [np.array(a.model.M) for a in scenario.agents]
 
     def fin_ss(x):
         return float(x[-1]), float(x[ss_mask].max()) if ss_mask.any() else None

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from auvsym.control_law import controller_function
-from auvsym.scenario import InputQuantizer, load_scenario
+from auvsym.scenario import InputQuantizer
 from auvsym.simulation import simulate
 from benchmarks import baseline as bl
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from auvsym.cli import main
-from auvsym.control_law import INPUTS, OUTPUTS, controller_function
+from auvsym.control_law import INPUTS, controller_function
 from codegen import compile_shared, generate
 
 CC = shutil.which("cc") or shutil.which("gcc")

@@ -2,7 +2,6 @@
 
 import casadi as ca
 import numpy as np
-import pytest
 
 from auvsym.graph import Graph
 from auvsym.observers import ObserverNetwork

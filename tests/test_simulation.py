@@ -13,7 +13,7 @@ from auvsym.cli import compiled_controllers, main
 from auvsym.closed_loop import FleetClosedLoop
 from auvsym.scenario import (Disturbance, InputQuantizer, MeasurementQuantizer, SimulationSettings,
                              load_scenario)
-from auvsym.simulation import DivergenceError, simulate
+from auvsym.simulation import simulate
 
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 

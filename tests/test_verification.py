@@ -303,3 +303,22 @@ def test_sampling_period_growth_above_dt_max(linearization):
         x = np.array(x_next).ravel()
     assert ev > 1e4 * ev0 or not np.isfinite(ev)
     assert k < 399  # it diverged within the horizon
+
+
+def test_disturbance_bound_eq76():
+    from auvsym.scenario import Disturbance
+    sc = load_scenario("paper-admissible").with_changes(
+        disturbance=Disturbance((2.0, 1.0, 0.5, 0.0, 0.1, 0.1), (0.5, 0.5, 0.5, 0.05, 0.05, 0.05), 0.0, 1))
+    th = theorem1(sc)
+    d = th.bounds["disturbance"]
+    assert d["d_bar"] == pytest.approx(sc.disturbance.d_bar)
+    assert 0 < d["chi"] < 2 * sc.gains.k_ev
+    # (74)-(75) recomputed at the chosen chi; (76) is kappa_d / beta_d and exceeds the undisturbed (58)
+    beta_d = min(2 * abs(th.l), 2 * sc.gains.k_e2, 2 * (sc.gains.k_ev - d["chi"] / 2) / th.m_bar)
+    kappa_d = th.kappa + sc.n * d["d_bar"] ** 2 / (2 * d["chi"])
+    assert d["beta_d"] == pytest.approx(beta_d) and d["kappa_d"] == pytest.approx(kappa_d)
+    assert d["V3"] == pytest.approx(kappa_d / beta_d) and d["V3"] > th.bounds["V3"]
+    # chi minimizes the bound: a change either way within (0, 2 k_ev) does not improve it
+    for chi in (0.9 * d["chi"], min(1.1 * d["chi"], 2 * sc.gains.k_ev * (1 - 1e-9))):
+        b = min(2 * abs(th.l), 2 * sc.gains.k_e2, 2 * (sc.gains.k_ev - chi / 2) / th.m_bar)
+        assert (th.kappa + sc.n * d["d_bar"] ** 2 / (2 * chi)) / b >= d["V3"] * (1 - 1e-6)

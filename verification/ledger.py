@@ -1,7 +1,6 @@
 """The claims ledger: every check of SPEC section 9 for one scenario."""
 
 import dataclasses
-import sys
 import textwrap
 import time
 
@@ -12,7 +11,6 @@ from auvsym.closed_loop import FleetClosedLoop
 
 from . import control_claims, properties, quantizer_claims
 from .lyapunov import lyapunov_checks
-from .results import CheckResult
 from .sampling_period import check_sampling_period
 from .theorem import Theorem1, theorem1
 

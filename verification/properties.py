@@ -1,6 +1,5 @@
 """P1-P3 of section 2.1 (SPEC section 3), on the scenario's vehicles."""
 
-import casadi as ca
 import numpy as np
 import sympy as sp
 
