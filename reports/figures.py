@@ -177,8 +177,8 @@ def force_figure(scenario, data, path):
 def sigma_sweep_figure(rows, theorem, path):
     """Steady-state error and convergence time against sigma."""
     s = np.array([r["sigma"] for r in rows])
-    ss = np.array([r["steady_position_error"] for r in rows])
-    tc = np.array([r["convergence_time"] for r in rows], dtype=float)
+    ss = np.array([np.nan if r["steady_position_error"] is None else r["steady_position_error"] for r in rows])
+    tc = np.array([np.nan if r["convergence_time"] is None else r["convergence_time"] for r in rows], dtype=float)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     ax.plot(s, ss, "o-", label="steady-state max |e1i| (m)")
     ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
@@ -204,7 +204,7 @@ def sigma_sweep_figure(rows, theorem, path):
 def delta_sweep_figure(rows, path):
     """Hysteresis switching count and kappa against delta."""
     d = np.array([r["delta"] for r in rows])
-    sw = np.array([r["switches"] for r in rows], dtype=float)
+    sw = np.array([np.nan if r["switches"] is None else r["switches"] for r in rows], dtype=float)
     kap = np.array([r["kappa"] for r in rows])
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     ax.semilogy(d, sw, "o-", label="hysteresis switches, all channels and AUVs")

@@ -146,14 +146,17 @@ def render(report, figure_paths):
     sw = r["sweeps"]
     parts.append(f"<p>{_e(sw['note'])} Horizon {fmt(sw['duration'])} s each.</p>")
     parts.append(_figure(r["figures"][6], figure_paths))
-    parts.append(_table(["sigma", "steady max |e1| (m)", "steady max |e2| (rad)", "convergence time (s)", "switches", "peak |tau|"],
+    parts.append(_table(["sigma", "steady max |e1| (m)", "steady max |e2| (rad)", "convergence time (s)", "switches",
+                         "peak |tau|", "diverged at (s)"],
                         [[fmt(x["sigma"]), fmt(x["steady_position_error"]), fmt(x["steady_attitude_error"]),
-                          fmt(x["convergence_time"]), fmt(x["switches"]), fmt(x["tau_peak"])] for x in sw["sigma"]]))
+                          fmt(x["convergence_time"]), fmt(x["switches"]), fmt(x["tau_peak"]), fmt(x["diverged_at"])]
+                         for x in sw["sigma"]]))
     parts.append(_figure(r["figures"][7], figure_paths))
-    parts.append(_table(["delta", "kappa", "switches", "steady max |e1| (m)", "steady max |e2| (rad)", "convergence time (s)", "peak |tau|"],
+    parts.append(_table(["delta", "kappa", "switches", "steady max |e1| (m)", "steady max |e2| (rad)",
+                         "convergence time (s)", "peak |tau|", "diverged at (s)"],
                         [[fmt(x["delta"]), fmt(x["kappa"]), fmt(x["switches"]), fmt(x["steady_position_error"]),
-                          fmt(x["steady_attitude_error"]), fmt(x["convergence_time"]), fmt(x["tau_peak"])]
-                         for x in sw["delta"]]))
+                          fmt(x["steady_attitude_error"]), fmt(x["convergence_time"]), fmt(x["tau_peak"]),
+                          fmt(x["diverged_at"])] for x in sw["delta"]]))
 
     parts.append("<h2 id='plausibility'>Physical plausibility</h2>")
     pl = r["plausibility"]

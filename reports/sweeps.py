@@ -26,14 +26,19 @@ def convergence_time(t, position_error, band=BAND):
 def _point(task):
     """Worker: one short simulation of a scenario variant (runs in a child process)."""
     import casadi as ca
-    from auvsym.simulation import simulate
+    from auvsym.simulation import DivergenceError, simulate
     source, kind, value, duration, agents_lib = task
     sc = _variant(load_scenario(source), kind, value)
     controllers = [ca.external(prefix, path) for prefix, path in agents_lib]
     libs = sorted({path for _, path in agents_lib})
-    r = simulate(sc, controllers=controllers, controller_label="c", libraries=libs, duration=duration)
+    try:
+        r = simulate(sc, controllers=controllers, controller_label="c", libraries=libs, duration=duration)
+    except DivergenceError as exc:  # a result of the sweep, not a failure of the report
+        d = exc.result.summary["diverged"]
+        return {kind: value, "diverged_at": d["t"], "steady_position_error": None,
+                "steady_attitude_error": None, "convergence_time": None, "switches": None, "tau_peak": None}
     s = r.summary
-    return {kind: value,
+    return {kind: value, "diverged_at": None,
             "steady_position_error": s["steady_state"]["position_error_max"],
             "steady_attitude_error": s["steady_state"]["attitude_error_max"],
             "convergence_time": convergence_time(r.data["t"], r.data["position_error_max"]),

@@ -160,3 +160,20 @@ def test_figures_have_units_legends_captions(paper, captured, name, tmp_path):
         assert any(re.search(r"\(.+\)", a.get_xlabel()) for a in group), (name, "x")
         assert re.search(r"\(.+\)", ax.get_ylabel()), (name, "y", ax.get_ylabel())
     assert any(ax.get_legend() is not None for ax in axes) or fig.legends, name
+
+
+def test_a_diverging_sweep_point_is_a_result(short_paper, c_agents):
+    # dt beyond the sampled loop's limit: the point diverges; the sweep reports it
+    from reports.sweeps import _point
+    bad = Path(short_paper).with_name("unstable.toml")
+    bad.write_text(Path(short_paper).read_text().replace("dt = 1e-4", "dt = 2e-3"))
+    row = _point((str(bad), "sigma", 0.4, 2.0, c_agents))
+    assert row["diverged_at"] is not None and 0 < row["diverged_at"] < 2.0
+    assert row["steady_position_error"] is None
+
+
+@pytest.fixture(scope="module")
+def c_agents(tmp_path_factory):
+    from auvsym.cli import compiled_controllers
+    from auvsym.scenario import load_scenario
+    return compiled_controllers(load_scenario("paper"), tmp_path_factory.mktemp("ca"))[2]

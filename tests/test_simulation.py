@@ -149,3 +149,28 @@ def test_interrupt_leaves_no_result(tmp_path, monkeypatch, capsys):
 def test_bad_arguments_exit_2(argv, capsys):
     assert main(["simulate", "paper", *argv]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@needs_cc
+def test_distributed_observers_in_the_loop(c_controllers):
+    # observer.mode = "distributed": each agent's controller gets its own
+    # estimates of eta1d and its rate (eqs. 19-22); only agent 1 is pinned.
+    # With zero initial gains the estimates first fall behind the 1 m/s
+    # reference (error ~2 at 3 s, as the observers alone do), then converge.
+    from auvsym.scenario import ObserverSettings
+    sc = load_scenario("paper").with_changes(observer=ObserverSettings("distributed", 1.0))
+    ctrl, libs, _ = c_controllers
+    r = simulate(sc, controllers=ctrl, controller_label="c", libraries=libs, duration=8.0, save_every=100)
+    est = r.data["estimate"]  # (N, n, 9): [p_i, v_i, v_i']
+    assert est.shape[1:] == (3, 9)
+    ref, _ = sc.reference.evaluate(r.data["t"])
+    err = np.abs(est[:, :, 0:6] - ref[:, None, 0:6]).max(axis=(1, 2))
+    t = r.data["t"]
+    assert err[0] > 0.9 and err[(t > 2.5) & (t < 3.5)].max() > 1.5
+    assert err[t > 7.0].max() < 1e-2
+    assert np.isfinite(r.data["eta"]).all()
+    exact = simulate(sc.with_changes(observer=ObserverSettings("exact", 1.0)), controllers=ctrl,
+                     controller_label="c", libraries=libs, duration=8.0, save_every=100)
+    # the fleet still converges, later than with the exact reference
+    assert r.summary["final"]["formation_error_max"] < 0.05
+    assert r.summary["final"]["position_error_max"] > exact.summary["final"]["position_error_max"]
