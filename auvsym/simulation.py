@@ -20,6 +20,7 @@ so the summary does not depend on what is saved.
 import dataclasses
 import json
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -386,7 +387,9 @@ class _BufferedRunner:
 
 
 def _jit_options(linker_flags=()):
-    jo = {"flags": JIT_FLAGS, "verbose": False}
+    # CasADi's shell compiler writes its sources into `directory` (default: the
+    # working directory, where an interrupted compile would leave them)
+    jo = {"flags": JIT_FLAGS, "verbose": False, "directory": tempfile.gettempdir() + os.sep}
     if linker_flags:
         jo["linker_flags"] = list(linker_flags)
     return {"jit": True, "compiler": "shell", "jit_options": jo}
