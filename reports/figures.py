@@ -187,6 +187,9 @@ def sigma_sweep_figure(rows, theorem, path):
     ax2 = ax.twinx()
     ax2.plot(s, tc, "s--", color=COLORS[1], label="convergence time to 0.05 m (s)")
     ax2.set_ylabel("convergence time (s)")
+    # both axes from zero: small variations should look small
+    ax.set_ylim(0, 1.15 * np.nanmax(ss) if np.isfinite(ss).any() else 1)
+    ax2.set_ylim(0, 1.15 * np.nanmax(tc) if np.isfinite(tc).any() else 1)
     ax.axvline(theorem.sigma_max, color="k", lw=1, label=f"eq. (28) limit sigma_max = {theorem.sigma_max:.4g}")
     ax.axvline(theorem.sigma_max_literal, color="k", ls=":", lw=1,
                label=f"eq. (28) literal k_e1/lambda_max = {theorem.sigma_max_literal:.4g}")
