@@ -243,9 +243,9 @@ def scaling_figures(lib, work, quick):
     from verification import theorem1
     from verification.lyapunov import FleetLyapunov
     from verification.samplers import fleet_samples
-    # the compiled chunk's C grows with n and gcc -O2 time with it (n = 100 took
-    # over 5 minutes): compiled up to n = 30, uncompiled (C controllers from the
-    # CasADi VM) up to 300
+    # the compiled chunk's C grows with n and gcc -O2 time with it (n = 100 had
+    # not finished after 2 minutes): compiled up to n = 30, uncompiled (C
+    # controllers from the CasADi VM) up to 300
     ns_jit = (3, 10) if quick else (3, 10, 30)
     ns_vm = (3, 10) if quick else (3, 10, 30, 100, 300)
     ns_ver = (3, 10) if quick else (3, 10, 30, 100)
