@@ -15,6 +15,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from .control_law import DELTA_MAX
@@ -433,7 +434,6 @@ def _expressions(t, key, default):
     value = t.raw(key, default)
     if not isinstance(value, list) or len(value) != 3:
         raise t.error(key, value, "must be a list of 3 expression strings")
-    import casadi as ca
     sym = ca.SX.sym("t")
     for k, text in enumerate(value):
         try:

@@ -104,19 +104,18 @@ class FleetSimulator:
     def __init__(self, scenario, controllers=None, controller_label="casadi", dt=None,
                  integrator=None, duration=None, jit=None, libraries=None):
         self.scenario = scenario
+        self.n = n = scenario.n
         jit = _compiler_available() if jit is None else bool(jit)
         self.libraries = [str(Path(p).resolve()) for p in (libraries or [])]
-        integrator_ = integrator or scenario.simulation.integrator
-        if not jit:
-            self.jit = "off"
-        elif self.libraries and integrator_ in ("rk", "collocation"):
-            self.jit = "chunk"   # the whole chunk in C, linked with the controllers' libraries
-        else:
-            self.jit = "parts"   # measurements, quantizer, integrator step in C
-        self.n = n = scenario.n
         self.dt = float(dt if dt is not None else scenario.simulation.dt)
         self.duration = float(duration if duration is not None else scenario.simulation.duration)
         self.integrator = integrator or scenario.simulation.integrator
+        if not jit:
+            self.jit = "off"
+        elif self.libraries and self.integrator in ("rk", "collocation"):
+            self.jit = "chunk"   # the whole chunk in C, linked with the controllers' libraries
+        else:
+            self.jit = "parts"   # measurements, quantizer, integrator step in C
         if self.integrator not in INTEGRATOR_OPTIONS:
             raise AuvsymError(f"--integrator {self.integrator!r}: must be one of "
                               f"{', '.join(INTEGRATOR_OPTIONS)}")
@@ -316,14 +315,14 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
         NaN or a state beyond `SANITY`, or pitch at the singularity; its
         ``result`` holds the samples up to there.
     """
-    dt_ = float(dt if dt is not None else scenario.simulation.dt)
-    steps = int(round(float(duration if duration is not None else scenario.simulation.duration) / dt_))
+    dt = float(dt if dt is not None else scenario.simulation.dt)
+    duration = float(duration if duration is not None else scenario.simulation.duration)
+    steps = int(round(duration / dt))
     if steps < 1:
-        raise AuvsymError(f"--duration {duration!r} is shorter than one control period dt = {dt_!r}")
+        raise AuvsymError(f"--duration {duration!r} is shorter than one control period dt = {dt!r}")
     if jit is None:  # compiling costs ~2.5 s and saves ~40 us a step: worth it from ~60k steps
         jit = steps >= JIT_MIN_STEPS and _compiler_available()
     sim = FleetSimulator(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
-    dt, duration = sim.dt, sim.duration
     save_every = save_every or max(1, int(round(0.01 / dt)))
     chunk = max(1, min(chunk, steps))
     step = sim.step_function()

@@ -111,24 +111,30 @@ def controller_figures(work, quick):
 
 # ----- simulation ---------------------------------------------------------------
 
-def _step_cost(sc, lib, steps, repeats, jit=True, compile_time=None):
-    """Per-step seconds of the chunk (compile excluded): compiled and linked
-    with the C controllers (jit), or the C controllers called from the CasADi VM."""
+def _step_runner(sc, lib, steps, jit=True):
+    """``(time_once, compile_s)``: time_once() runs `steps` steps of the chunk
+    and returns seconds per step. The chunk is compiled and linked with the C
+    controllers (jit), or calls them from the CasADi VM."""
     ext = [ca.external(lib[0], lib[1])] * sc.n
     sim = FleetSimulator(sc, ext, "c", jit=jit, libraries=[lib[1]])
     step = sim.step_function()
     t0 = time.perf_counter()
     run = _BufferedRunner(sim.chunk_runner(step, steps), sim, steps)
-    if compile_time is not None:
-        compile_time.append(time.perf_counter() - t0)
+    compile_s = time.perf_counter() - t0
     z, w = sim.initial_state(), np.zeros((sim.nw, steps))
     run(z, w)  # warm up
-    out = []
-    for _ in range(repeats):
+
+    def time_once():
         t0 = time.perf_counter()
         run(z, w)
-        out.append((time.perf_counter() - t0) / steps)
-    return out
+        return (time.perf_counter() - t0) / steps
+    return time_once, compile_s
+
+
+def _step_cost(sc, lib, steps, repeats, jit=True):
+    """Seconds per step over `repeats` runs, and the compile time."""
+    time_once, compile_s = _step_runner(sc, lib, steps, jit)
+    return [time_once() for _ in range(repeats)], compile_s
 
 
 def simulation_figures(lib, quick):
@@ -137,13 +143,13 @@ def simulation_figures(lib, quick):
     x0 = FleetClosedLoop(sc).initial_state
     steps_bl = 300 if quick else 2000
     repeats = 3 if quick else 5
-    ours = _step_cost(sc, lib, 2000, repeats)
-    theirs = []
-    for _ in range(repeats):  # interleaved with ours above per repeat is not possible (compile); alternate runs
+    time_ours, _ = _step_runner(sc, lib, 2000)  # compiled once, then timed in interleaved rounds
+    ours, theirs = [], []
+    for _ in range(repeats):
+        ours.append(time_ours())
         t0 = time.perf_counter()
         fleet.run(x0, 1e-4, steps_bl)
         theirs.append((time.perf_counter() - t0) / steps_bl)
-        ours += _step_cost_once(sc, lib)
     figs = {"step_auvsym_us": _stats([x * 1e6 for x in ours]), "step_numpy_us": _stats([x * 1e6 for x in theirs]),
             "step_ratio": statistics.median(theirs) / statistics.median(ours)}
     # whole simulations over the same horizon, with everything included (codegen, compile, run)
@@ -167,10 +173,6 @@ def simulation_figures(lib, quick):
         figs["paper_60s_numpy_extrapolated_s"] = statistics.median(theirs) * 600_000
     figs["paper_peak_rss_mb"] = _peak_memory(2.0 if quick else 60.0)
     return figs
-
-
-def _step_cost_once(sc, lib):
-    return _step_cost(sc, lib, 2000, 1)
 
 
 def _peak_memory(duration):
@@ -254,14 +256,13 @@ def scaling_figures(lib, work, quick):
         for n in ns_jit:
             _say(f"scaling: compiled simulation step, {graph} n = {n}")
             sc = scenario_n(n, graph, work)
-            ct = []
-            t = _step_cost(sc, lib, 1000, 3, jit=True, compile_time=ct)
+            t, compile_s = _step_cost(sc, lib, 1000, 3, jit=True)
             figs[f"scaling_step_{graph}_n{n}_us"] = _stats([x * 1e6 for x in t])
-            figs[f"scaling_step_{graph}_n{n}_compile_s"] = ct[0]
+            figs[f"scaling_step_{graph}_n{n}_compile_s"] = compile_s
         for n in ns_vm:
             _say(f"scaling: uncompiled simulation step, {graph} n = {n}")
             sc = scenario_n(n, graph, work)
-            t = _step_cost(sc, lib, 100 if n >= 100 else 500, 3, jit=False)
+            t, _ = _step_cost(sc, lib, 100 if n >= 100 else 500, 3, jit=False)
             figs[f"scaling_step_vm_{graph}_n{n}_us"] = _stats([x * 1e6 for x in t])
         for n in ns_ver:
             _say(f"scaling: verification, {graph} n = {n}")
