@@ -158,7 +158,7 @@ def cmd_codegen(args):
     else:
         m = gen.manifest
         print(f"controller of agent {args.agent} ({m['vehicle']['name']}) of scenario {scenario.name}: "
-              f"{m['instructions']} instructions, CasADi {m['casadi_version']}")
+              f"{m['instructions']} operations, CasADi {m['casadi_version']}")
         for path in gen.files.values():
             print(f"  {path}")
         if so is not None:

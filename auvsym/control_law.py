@@ -28,8 +28,8 @@ import numpy as np
 from .errors import InadmissibleError
 from .kinematics import J, euler_T, euler_T_inv, rotation
 
-__all__ = ["X_STAR", "DELTA_MAX", "NEWTON_ITERATIONS", "INPUTS", "OUTPUTS",
-           "control_law", "controller_function", "controller_symbols", "solve_tau",
+__all__ = ["X_STAR", "DELTA_MAX", "SOLVE_ITERATIONS", "INPUTS", "OUTPUTS",
+           "control_law", "controller_function", "controller_symbols", "operation_count", "solve_tau",
            "check_delta"]
 
 
@@ -45,10 +45,20 @@ def _x_star():
 X_STAR = _x_star()
 #: ``1 / X_STAR = 0.833557``: eq. (49) has a unique solution iff ``delta < DELTA_MAX``.
 DELTA_MAX = 1.0 / X_STAR
-#: Fixed Newton iterations of `solve_tau`: 10 reach 6e-16 relative residual
-#: over delta in [0, 0.8335] on 2e6 extreme samples (8 leave 6e-12 near the
-#: limit; tests check 1e-12 on every call).
-NEWTON_ITERATIONS = 10
+#: ``sech^2 x* = 1 - 1/x*^2``: with ``x* tanh x* = 1`` the Taylor coefficients
+#: of ``y (1 - delta tanh y)`` at its inflection point ``x*`` are rational in it.
+SECH2_X_STAR = 1.0 - 1.0 / X_STAR ** 2
+#: Fixed Halley iterations of `solve_tau`. From its clipped initial guess,
+#: 3 reach a relative residual of 2.6e-15 at worst over ``0 <= delta <
+#: DELTA_MAX`` and ``|b|`` from 1e-300 to 1e300 (a 2-D grid of 2.4e7 points,
+#: densest at the inflection, and an adversarial search); 2 leave 2.6e-5.
+#: `tests/test_control_law.py` checks the 1e-12 of SPEC section 6.
+SOLVE_ITERATIONS = 3
+#: ``delta`` above which the cubic guess is considered (below it the
+#: asymptotic guess is good everywhere), and the half-width in ``y`` of the
+#: window around ``x*`` where it replaces the asymptotic one.
+CUBIC_GUESS_DELTA = 0.4
+CUBIC_GUESS_WINDOW = 2.0
 
 #: (name, size, unit, meaning) of the controller inputs, SPEC section 6.
 INPUTS = (
@@ -77,51 +87,123 @@ def check_delta(delta):
             f"0 <= delta < 1/x* = {DELTA_MAX:.6f} (x* tanh x* = 1)")
 
 
-def solve_tau(A, e_v, epsilon, delta, iterations=NEWTON_ITERATIONS):
+@functools.lru_cache(maxsize=None)
+def _tau_stages(n):
+    """The solve of eq. (49) on ``n`` channels as SX Functions, in call order.
+
+    Each batch of library calls (the guesses' ``tanh``, ``log`` and ``exp``,
+    the ``tanh`` of each step) is a stage of its own, so the generated C issues
+    the ``n`` independent calls back to back instead of one channel's whole
+    chain after another (0.79 against 0.89 us per controller call). Called on
+    SX the stages inline into one expression: the same arithmetic, bit for
+    bit.
+    """
+    v = lambda name: ca.SX.sym(name, n)
+    A, e_v, y, th, bb, sd, u2 = (v(k) for k in ("A", "e_v", "y", "tanh", "bb", "sd", "u2"))
+    arg_t, arg_p = v("tanh_arg"), v("cardano_arg")
+    epsilon, delta = ca.SX.sym("epsilon"), ca.SX.sym("delta")
+    # reciprocals of the scalars once, so the channels multiply (a division is
+    # as dear as a tanh on the dependency chain)
+    r_plus, r_minus = 1 / (1 + delta), 1 / (1 - delta)
+    p = 1 - delta * X_STAR                       # psi'(x*), s = -1
+    q = delta * (X_STAR * SECH2_X_STAR / 3)      # psi'''(x*) / 6, s = -1
+    stages = {}
+
+    b = A * e_v * (1 / epsilon)
+    neg = b < 0
+    abs_b = ca.fabs(b)
+    h = ca.fabs(abs_b - (X_STAR - delta)) * (0.5 / q)
+    stages["setup"] = ca.Function(
+        "tau_setup", [A, e_v, epsilon, delta],
+        ca.cse([abs_b, ca.if_else(neg, -delta, delta), abs_b * ca.if_else(neg, r_minus, r_plus),
+                h + ca.sqrt(h * h + (p * (1 / (3 * q))) ** 3)]),
+        ["A", "e_v", "epsilon", "delta"], ["bb", "sd", "tanh_arg", "cardano_arg"])
+    stages["guess_calls"] = ca.Function(
+        # u^2 = arg^(2/3) as exp(2/3 log arg): 1.5 times faster than pow in
+        # glibc, and a guess needs no last-bit accuracy (arg = 0 gives 0)
+        "tau_guess_calls", [arg_t, arg_p], [ca.tanh(arg_t), ca.exp(ca.log(arg_p) * (2 / 3))],
+        ["tanh_arg", "cardano_arg"], ["tanh", "u2"])
+
+    lo, hi = bb * r_plus, bb * r_minus
+    y_asym = bb / (1 + sd * th)
+    r = bb - (X_STAR - delta)
+    a = ca.fabs(r)
+    e = a * u2 / ((q * u2 + p * (1 / 3)) * u2 + p * p * (1 / (9 * q)))
+    y_cubic = X_STAR + ca.if_else(r < 0, -e, e)
+    w = CUBIC_GUESS_WINDOW
+    use_cubic = ca.logic_and(ca.logic_and(sd < 0, delta > CUBIC_GUESS_DELTA), a < p * w + q * w ** 3)
+    stages["guess"] = ca.Function(
+        "tau_guess", [bb, sd, th, u2, delta],
+        [ca.fmin(ca.fmax(ca.if_else(use_cubic, y_cubic, y_asym), lo), hi)],
+        ["bb", "sd", "tanh", "u2", "delta"], ["y"])
+
+    stages["tanh"] = ca.Function("tau_tanh", [y], [ca.tanh(y)], ["y"], ["tanh"])
+    sech2 = 1 - th * th
+    f = y * (1 + sd * th) - bb
+    fp = 1 + sd * (th + y * sech2)
+    fpp = 2 * sd * sech2 * (1 - y * th)
+    # 2 fp^2 - f fpp >= 1.67 fp^2 > 0 on every iterate of the tests' grid; the
+    # 1e-300 only turns 0/0 (f = fp = 0: delta within an ulp of DELTA_MAX and
+    # y exactly x*) into a zero step
+    stages["halley"] = ca.Function(
+        "tau_halley", [y, th, bb, sd], [y - 2 * f * fp / (2 * fp * fp - f * fpp + 1e-300)],
+        ["y", "tanh", "bb", "sd"], ["y_next"])
+    # b = 0: tau = A (the unselected 0/0 is masked, in C as in the VM)
+    stages["tau"] = ca.Function("tau_scale", [A, y, bb], [A * ca.if_else(bb > 0, y / bb, 1)],
+                                ["A", "y", "bb"], ["tau"])
+    return stages
+
+
+def solve_tau(A, e_v, epsilon, delta, iterations=SOLVE_ITERATIONS):
     """Solve ``tau_k (1 + delta tanh(e_vk tau_k / epsilon)) = A_k`` elementwise.
 
-    With ``b = A e_v / epsilon`` and ``y = |e_v tau / epsilon|`` the equation
-    is ``y (1 + s delta tanh y) = |b|``, ``s = sign(b)``: strictly increasing
-    in ``y >= 0`` for ``delta < DELTA_MAX``, with the root bracketed by
-    ``[|b|/(1+delta), |b|/(1-delta)]``. A fixed number of bracketed Newton
-    steps from the asymptotic guess ``|b|/(1 + s delta tanh(|b|/(1+s delta)))``
-    (bisection when a step leaves the bracket) gives ``y``; then
-    ``tau = A y / |b|`` (``tau = A`` when ``b = 0``). Branch-free, so it
-    generates C.
+    With ``b = A e_v / epsilon``, ``s = sign(b)`` and ``y = |e_v tau / epsilon|``
+    the equation is ``psi(y) = y (1 + s delta tanh y) = |b|``: strictly
+    increasing in ``y >= 0`` for ``delta < DELTA_MAX``, with the root bracketed
+    by ``[|b|/(1+delta), |b|/(1-delta)]``. Then ``tau = A y / |b|`` (``tau = A``
+    when ``b = 0``).
+
+    The hard case is ``s = -1`` with ``delta`` near ``DELTA_MAX``: ``psi`` has
+    its inflection at ``x*`` (for every ``delta``), where ``psi'(x*) = 1 -
+    delta x*`` tends to 0 and the root becomes nearly triple, so Newton's
+    method crawls there (10 bracketed Newton steps from the asymptotic guess
+    left a residual of 7e-4). Two initial guesses cover the range:
+
+    * asymptotic, ``|b| / (1 + s delta tanh(|b| / (1 + s delta)))``: exact as
+      ``y -> 0`` and ``y -> oo``;
+    * cubic, for ``s = -1`` and ``delta > CUBIC_GUESS_DELTA`` within
+      `CUBIC_GUESS_WINDOW` of ``x*``: the root of the Taylor model ``psi(x*) +
+      p e + q e^3`` (``psi(x*) = x* - delta``, ``p = 1 - delta x*``, ``q =
+      delta x* sech^2(x*) / 3``), by Cardano's formula in the cancellation-free
+      form ``e = r / (q u^2 + p/3 + p^2 / (9 q u^2))``.
+
+    The guess is clipped to the bracket, then `iterations` Halley steps follow
+    (third order; ``psi''`` costs no extra transcendental). A bisection
+    safeguard never triggered from these guesses, on the grid or in the
+    adversarial search, and took 40 % of a step's operations, so there is
+    none; the tests check the residual where it is hardest. Branch-free, so
+    it generates C.
 
     Parameters
     ----------
-    A, e_v : casadi SX, shape (6,)
+    A, e_v : casadi SX or MX, shape (n,)
     epsilon, delta : scalar expressions
 
     Returns
     -------
-    tau : casadi SX, shape (6,)
+    tau : same type as `A`, shape (n,)
     """
-    # reciprocals of the scalars once, so the six channels multiply (divisions
-    # are as dear as tanh in the generated C)
-    r_plus, r_minus = 1 / (1 + delta), 1 / (1 - delta)
-    b = A * e_v * (1 / epsilon)
-    s = ca.if_else(b < 0, -1, 1)
-    bb = ca.fabs(b)
-    lo, hi = bb * r_plus, bb * r_minus
-    y = bb / (1 + s * delta * ca.tanh(bb * ca.if_else(b < 0, r_minus, r_plus)))
-    y = ca.fmin(ca.fmax(y, lo), hi)
+    st = _tau_stages(A.numel())
+    bb, sd, tanh_arg, cardano_arg = st["setup"](A, e_v, epsilon, delta)
+    th, u2 = st["guess_calls"](tanh_arg, cardano_arg)
+    y = st["guess"](bb, sd, th, u2, delta)
     for _ in range(iterations):
-        th = ca.tanh(y)
-        f = y * (1 + s * delta * th) - bb
-        fp = 1 + s * delta * (th + y * (1 - th * th))
-        lo = ca.if_else(f < 0, y, lo)
-        hi = ca.if_else(f > 0, y, hi)
-        y_newton = y - f / fp
-        inside = ca.logic_and(y_newton > lo, y_newton < hi)
-        y = ca.if_else(f == 0, y, ca.if_else(inside, y_newton, 0.5 * (lo + hi)))
-    ratio = ca.if_else(bb > 0, y / ca.fmax(bb, 1e-300), 1)
-    return A * ratio
+        y = st["halley"](y, st["tanh"](y), bb, sd)
+    return st["tau"](A, y, bb)
 
 
 def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offset, gains,
-                iterations=NEWTON_ITERATIONS):
+                iterations=SOLVE_ITERATIONS):
     """Symbolic control law of one AUV (SPEC section 6).
 
     All arguments but `vehicle` must be SX symbols (or vertcats of SX
@@ -132,7 +214,8 @@ def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offse
     -------
     dict of casadi.SX
         ``tau, e_v, alpha, alpha_dot, e1, e2, Xi, A`` (``A`` is the right-hand
-        side of eq. (49) before the ``delta`` term).
+        side of eq. (49) before the ``delta`` term); no ``tau`` when
+        `iterations` is None.
     """
     k_e1, k_e2, k_ev, epsilon, delta, tau_min = (gains[i] for i in range(6))
     eta1, eta2 = eta[0:3], eta[3:6]
@@ -155,9 +238,10 @@ def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offse
     M = ca.DM(vehicle.M)
     A = (ca.mtimes(M, alpha_dot) + ca.mtimes(vehicle.C(nu), nu) + ca.mtimes(vehicle.D(nu), nu)
          + vehicle.g(eta) - Xi - k_ev * e_v - tau_min * ca.tanh(e_v * (1 / epsilon)))
-    tau = solve_tau(A, e_v, epsilon, delta, iterations)              # (49)
-    return {"tau": tau, "e_v": e_v, "alpha": alpha, "alpha_dot": alpha_dot,
-            "e1": e1, "e2": e2, "Xi": Xi, "A": A}
+    out = {"e_v": e_v, "alpha": alpha, "alpha_dot": alpha_dot, "e1": e1, "e2": e2, "Xi": Xi, "A": A}
+    if iterations is not None:
+        out["tau"] = solve_tau(A, e_v, epsilon, delta, iterations)   # (49)
+    return out
 
 
 def controller_symbols():
@@ -170,11 +254,30 @@ def controller_function(vehicle, name="auvsym_controller"):
     """The controller of one AUV of type `vehicle` as a named ``ca.Function``.
 
     Inputs and outputs are exactly `INPUTS` and `OUTPUTS`. The vehicle
-    parameters are compiled in; gains are runtime inputs.
+    parameters are compiled in; gains are runtime inputs. An MX Function over
+    SX stages: the explicit part (``A``, ``e_v``, ``alpha``), then the stages
+    of `solve_tau`. Called on SX it inlines to `control_law`, bit for bit.
     """
     syms = controller_symbols()
-    out = control_law(vehicle, *syms)
+    out = control_law(vehicle, *syms, iterations=None)
     # common subexpressions (the rotation and Euler matrices built for alpha and
     # again inside J(eta) for alpha_dot) computed once: fewer VM instructions
-    return ca.Function(name, syms, ca.cse([out[n] for n, *_ in OUTPUTS]),
-                       [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
+    explicit = ca.Function(f"{name}_explicit", syms, ca.cse([out["A"], out["e_v"], out["alpha"]]),
+                           [n for n, *_ in INPUTS], ["A", "e_v", "alpha"])
+    args = [ca.MX.sym(n, size) for n, size, _, _ in INPUTS]
+    A, e_v, alpha = explicit(*args)
+    tau = solve_tau(A, e_v, args[7][3], args[7][4])
+    return ca.Function(name, args, [tau, e_v, alpha], [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
+
+
+def operation_count(f):
+    """Elementary operations of one evaluation of `f`: its SX instructions, or
+    for an MX Function those of the SX Functions it calls, once per call."""
+    if f.is_a("SXFunction"):
+        return int(f.n_instructions())
+    total = 0
+    for k in range(f.n_instructions()):
+        node = f.instruction_MX(k)
+        if node.is_call():
+            total += operation_count(node.which_function())
+    return total

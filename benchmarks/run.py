@@ -99,9 +99,18 @@ def controller_figures(work, quick):
     out = subprocess.run([str(exe), str(200000 if quick else 1000000), str(repeats)], capture_output=True,
                          text=True, check=True)
     t["c_loop"] = [float(x) * 1e-9 for x in out.stdout.split()]
+    # 1024 seeded inputs over the operating range, cycled; then the slowest
+    # input alone (libm's tanh costs 4 to 21 ns depending on its argument)
+    out = subprocess.run([str(exe), str(1024 * (200 if quick else 1000)), str(repeats), "varied"],
+                         capture_output=True, text=True, check=True)
+    lines = out.stdout.split("\n")
+    t["c_loop_varied"] = [float(x) * 1e-9 for x in lines if x and not x.startswith("worst")]
+    worst = [float(x.split()[1]) * 1e-3 for x in lines if x.startswith("worst")]
     figs = {f"controller_{k}_us": _stats([x * 1e6 for x in v]) for k, v in t.items()}
+    figs["controller_c_loop_slowest_input_us"] = worst[0]
     med = {k: statistics.median(v) for k, v in t.items()}
     figs["controller_ratio_numpy_over_c_loop"] = med["numpy"] / med["c_loop"]
+    figs["controller_ratio_numpy_over_c_loop_varied"] = med["numpy"] / med["c_loop_varied"]
     figs["controller_ratio_numpy_over_buffer_c"] = med["numpy"] / med["buffer_c"]
     figs["controller_instructions"] = gen.manifest["instructions"]
     figs["codegen_generate_s"] = t_gen

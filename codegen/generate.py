@@ -15,7 +15,8 @@ import casadi as ca
 import numpy as np
 
 import auvsym
-from auvsym.control_law import DELTA_MAX, INPUTS, NEWTON_ITERATIONS, OUTPUTS, controller_function
+from auvsym.control_law import (DELTA_MAX, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
+                                 operation_count)
 from auvsym.errors import AuvsymError, AuvsymRuntimeError
 from auvsym.kinematics import PITCH_LIMIT
 
@@ -170,9 +171,10 @@ def _manifest(scenario, agent, vehicle, f, prefix, texts):
                                        [float(g) for g in scenario.gains_vector()]))},
         "vehicle": {"name": vehicle.name, "mass": vehicle.mass, "M_diag": np.diag(vehicle.M).tolist()},
         "casadi_version": ca.__version__, "auvsym_version": auvsym.__version__,
-        "instructions": int(f.n_instructions()), "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
+        "instructions": operation_count(f), "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
                                                           "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w())},
-        "newton_iterations": NEWTON_ITERATIONS,
+        "tau_solver": {"method": "Halley steps from a clipped asymptotic or cubic guess",
+                       "iterations": SOLVE_ITERATIONS, "relative_residual_max": 1e-12},
         "compile_flags": {"generated": GENERATED_C_FLAGS, "hand_written": C_FLAGS},
         "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(texts.items())},
     }

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from auvsym.cli import main
-from auvsym.control_law import INPUTS, controller_function
+from auvsym.control_law import INPUTS, SOLVE_ITERATIONS, controller_function
 from codegen import compile_shared, generate
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -152,7 +152,13 @@ def test_manifest_matches_function(built):
     assert [i["size"] for i in m["inputs"]] == [f.numel_in(k) for k in range(f.n_in())]
     assert [o["name"] for o in m["outputs"]] == f.name_out()
     assert [o["size"] for o in m["outputs"]] == [f.numel_out(k) for k in range(f.n_out())]
-    assert m["instructions"] == f.n_instructions() and m["casadi_version"] == ca.__version__
+    assert m["casadi_version"] == ca.__version__
+    # elementary operations: the SX stages the MX controller calls, each call counted
+    calls = [f.instruction_MX(k).which_function() for k in range(f.n_instructions())
+             if f.instruction_MX(k).is_call()]
+    assert m["instructions"] == sum(g.n_instructions() for g in calls) > 1000
+    assert m["tau_solver"]["iterations"] == SOLVE_ITERATIONS
+    assert sum(g.name() == "tau_halley" for g in calls) == SOLVE_ITERATIONS
     assert m["scenario"]["name"] == "paper" and m["vehicle"]["name"] == "remus100"
     assert all(i["unit"] for i in m["inputs"] + m["outputs"])
 

@@ -55,6 +55,59 @@ def test_tau_extreme_dimensionless_inputs(remus):
     assert rel.max() <= 1e-12, rel.max()
 
 
+def _scalar_solver(iterations=None):
+    from auvsym.control_law import solve_tau
+    b, d = ca.SX.sym("b"), ca.SX.sym("d")
+    kw = {} if iterations is None else {"iterations": iterations}
+    # A = b, e_v = epsilon = 1: the dimensionless equation y (1 + s d tanh y) = |b|
+    return ca.Function("s", [b, d], [solve_tau(b, ca.SX(1), 1.0, d, **kw)])
+
+
+def _hard_grid():
+    # s = -1 with delta up to the last double below 1/x*, |b| around psi(x*) =
+    # x* - delta, where the root of y (1 - delta tanh y) = |b| is nearly triple
+    # (psi'(x*) = 1 - delta x* -> 0) and Newton's method crawls
+    ds = np.r_[np.linspace(0.4, DELTA_MAX, 40, endpoint=False),
+               DELTA_MAX * (1 - np.logspace(-16, -2, 60)), np.nextafter(DELTA_MAX, 0)]
+    bs = np.r_[np.linspace(0.0, 1.5, 3000), np.linspace(0.35, 0.38, 1000)]
+    D, B = np.meshgrid(ds, bs)
+    return -B.ravel(), D.ravel()
+
+
+def _residual(f, b, d):
+    y = np.array(f.map(b.size)(b, d)).ravel()
+    return np.abs(y * (1 + d * np.tanh(y)) - b) / np.maximum(np.abs(b), 1e-300)
+
+
+def test_tau_residual_where_the_root_is_nearly_triple():
+    b, d = _hard_grid()
+    rel = _residual(_scalar_solver(), b, d)
+    assert rel.max() <= 1e-12, (rel.max(), b[rel.argmax()], d[rel.argmax()])
+
+
+def test_hard_grid_defeats_a_weaker_solver():
+    # the grid is hard enough to fail a solver one Halley step short (it leaves
+    # 2.6e-5 at worst), so the test above can fail
+    b, d = _hard_grid()
+    assert _residual(_scalar_solver(iterations=2), b, d).max() > 1e-6
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_controller_function_is_control_law_bit_for_bit(remus, seed):
+    # the MX controller (explicit part + solver stages, as generated to C) and
+    # the inlined SX expression of control_law that the checks use
+    from auvsym.control_law import control_law, controller_symbols
+    syms = controller_symbols()
+    out = control_law(remus, *syms)
+    g = ca.Function("g", syms, [out["tau"], out["e_v"], out["alpha"]])
+    f = controller_function(remus)
+    rng = np.random.default_rng(seed)
+    args = random_controller_inputs(rng, 500)
+    args[7][4] = rng.uniform(0, DELTA_MAX, 500)
+    for a, b in zip(f.map(500)(*args), g.map(500)(*args)):
+        np.testing.assert_array_equal(np.array(a), np.array(b))
+
+
 def test_no_input_quantizer_gives_tau_equal_A(law_extended):
     rng = np.random.default_rng(1)
     args = random_controller_inputs(rng, 200)

@@ -186,6 +186,13 @@ def test_tau_residual_fails_with_too_few_iterations(paper):
     assert not r.holds and r.counterexample["residual"] > 1e-12
 
 
+def test_tau_residual_finds_the_nearly_triple_root(paper):
+    # one step short, the solver still converges for the paper's delta but not
+    # near delta = 1/x*: the check's aimed samples must find that
+    r = control_claims.check_tau_residual(paper, rng(), N, iterations=2)
+    assert not r.holds and r.counterexample["delta"] > 0.8 and r.counterexample["b"] < 0
+
+
 def unquantized(scenario):
     return scenario.with_changes(measurement=MeasurementQuantizer("none", 0.0, 0.01),
                                  input=InputQuantizer("none", 0.0, 0.02))

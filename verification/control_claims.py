@@ -5,7 +5,8 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from auvsym.control_law import DELTA_MAX, X_STAR, control_law, controller_symbols
+from auvsym.control_law import (DELTA_MAX, SOLVE_ITERATIONS, X_STAR, control_law, controller_symbols,
+                                solve_tau)
 
 from .results import CheckResult
 from .samplers import log_uniform, random_direction, signed_log_uniform
@@ -79,15 +80,24 @@ def check_tau_unique(scenario):
 def check_tau_residual(scenario, rng, samples, iterations=None):
     """The exported tau solves eq. (49) with relative residual <= 1e-12 on samples.
 
-    Inputs are spread over decades (states, references, consensus) with the
-    scenario's gains; ``iterations`` overrides the Newton count (tests).
+    Two sample sets, half each:
+
+    * controller evaluations with inputs spread over decades (states,
+      references, consensus) and the scenario's gains;
+    * the dimensionless equation ``y (1 + delta tanh y) = b`` over every
+      admissible ``delta`` (the generated C takes ``delta`` at run time): half
+      aimed at ``b < 0``, ``delta`` near ``DELTA_MAX`` and ``|b|`` near ``x* -
+      delta``, where the root is nearly triple and Newton's method crawls, the
+      rest over ``|b|`` in 1e-12..1e12.
+
+    ``iterations`` overrides the solver's step count (tests).
     """
     vehicle = scenario.agents[0].model
     syms = controller_symbols()
     kw = {} if iterations is None else {"iterations": iterations}
     out = control_law(vehicle, *syms, **kw)
     f = ca.Function("law", syms, [out["tau"], out["e_v"], out["A"]])
-    n = samples
+    n = max(samples // 2, 1)
     def spread(rows, hi=30.0):
         return (random_direction(rng, n, rows) * log_uniform(rng, 1e-4, hi, (n, 1))).T
     eta = spread(6)
@@ -101,12 +111,36 @@ def check_tau_residual(scenario, rng, samples, iterations=None):
     eps, delta = gains[3], gains[4]
     lhs = tau * (1 + delta * np.tanh(e_v * tau / eps))
     rel = np.abs(lhs - A) / np.maximum(np.abs(A), 1e-300)
-    k = np.unravel_index(np.argmax(rel), rel.shape)
-    holds = bool(rel.max() <= TAU_RTOL)
+
+    # the equation alone, over the admissible delta
+    b_sym, d_sym = ca.SX.sym("b"), ca.SX.sym("delta")
+    g = ca.Function("eq49", [b_sym, d_sym], [solve_tau(b_sym, ca.SX(1), 1.0, d_sym, **kw)])
+    m = n
+    hard = rng.random(m) < 0.5
+    d = np.where(hard, DELTA_MAX * (1 - 10.0 ** rng.uniform(-16, -1, m)), rng.uniform(0, DELTA_MAX, m))
+    d = np.minimum(d, np.nextafter(DELTA_MAX, 0))
+    b = np.where(hard, -np.maximum(X_STAR - d + rng.uniform(-0.4, 1.2, m), 0.0),
+                 signed_log_uniform(rng, 1e-12, 1e12, m))
+    y = np.array(g.map(m)(b, d)).ravel()
+    rel_eq = np.abs(y * (1 + d * np.tanh(y)) - b) / np.maximum(np.abs(b), 1e-300)
+
+    worst = max(rel.max(), rel_eq.max())
+    holds = bool(worst <= TAU_RTOL)
+    if holds:
+        counterexample = None
+    elif rel.max() >= rel_eq.max():
+        k = np.unravel_index(np.argmax(rel), rel.shape)
+        counterexample = {"A": float(A[k]), "e_v": float(e_v[k]), "tau": float(tau[k]),
+                          "residual": float(rel[k])}
+    else:
+        k = int(np.argmax(rel_eq))
+        counterexample = {"b": float(b[k]), "delta": float(d[k]), "y": float(y[k]),
+                          "residual": float(rel_eq[k])}
+    steps = iterations or SOLVE_ITERATIONS
     return CheckResult(
         "tau-residual", "the exported tau solves eq. (49) with relative residual <= 1e-12",
-        "beyond", "sampled", holds, n * 6, int((rel > TAU_RTOL).sum()), float(TAU_RTOL - rel.max()),
-        None if holds else {"A": float(A[k]), "e_v": float(e_v[k]), "tau": float(tau[k]),
-                            "residual": float(rel[k])},
+        "beyond", "sampled", holds, n * 6 + m, int((rel > TAU_RTOL).sum() + (rel_eq > TAU_RTOL).sum()),
+        float(TAU_RTOL - worst), counterexample,
         f"max relative residual {rel.max():.3g} over {n} controller evaluations x 6 channels "
-        f"(delta = {scenario.delta:g}, {iterations or 'default'} Newton iterations)")
+        f"(delta = {scenario.delta:g}) and {rel_eq.max():.3g} over {m} samples of the equation with "
+        f"0 <= delta < 1/x* (half where the root is nearly triple); {steps} Halley steps")
