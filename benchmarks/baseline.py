@@ -85,30 +85,33 @@ class BaselineVehicle:
         return self.Minv @ (force - self.C(nu) @ nu - self.D(nu) @ nu - self.g(eta))
 
 
-def solve_tau(A, e_v, eps, delta, rtol=1e-15, max_iter=200):
+def solve_tau(A, e_v, eps, delta, max_iter=200):
     """Eq. (49) per channel, iterated to convergence: Newton's method on
     ``psi(y) = y (1 + s delta tanh y) = |b|`` inside the bracket
     ``[|b|/(1+delta), |b|/(1-delta)]``, bisecting when a step leaves it.
 
     A different algorithm from auvsym's fixed Halley steps, and plain: a
-    Python loop until every channel's relative residual is below `rtol` or
-    its bracket is a few ulps wide.
+    Python loop until every channel's last step moved ``y`` by at most an ulp
+    or so (4 to 6 iterations usually, up to about 90 where the root is nearly
+    triple).
     """
     b = A * e_v / eps
     sd = np.where(b < 0, -delta, delta)
     bb = np.abs(b)
     lo, hi = bb / (1 + delta), bb / (1 - delta)
-    y = 0.5 * (lo + hi)
+    y = bb / (1 + sd * np.tanh(bb))
     for _ in range(max_iter):
         th = np.tanh(y)
         f = y * (1 + sd * th) - bb
-        if np.all((np.abs(f) <= rtol * bb) | (hi - lo <= 4e-16 * hi)):
-            break
         lo = np.where(f < 0, y, lo)
         hi = np.where(f > 0, y, hi)
         with np.errstate(divide="ignore", invalid="ignore"):
             yn = y - f / (1 + sd * (th + y * (1 - th * th)))
-        y = np.where(f == 0, y, np.where((yn > lo) & (yn < hi), yn, 0.5 * (lo + hi)))
+        yn = np.where(f == 0, y, np.where((yn > lo) & (yn < hi), yn, 0.5 * (lo + hi)))
+        done = np.abs(yn - y) <= 4.5e-16 * y
+        y = yn
+        if np.all(done):
+            break
     else:
         raise RuntimeError(f"eq. (49) did not converge in {max_iter} iterations")
     return A * np.where(bb > 0, y / np.where(bb > 0, bb, 1.0), 1.0)
