@@ -50,7 +50,7 @@ DELTA_MAX = 1.0 / X_STAR
 SECH2_X_STAR = 1.0 - 1.0 / X_STAR ** 2
 #: Fixed Halley iterations of `solve_tau`. From its clipped initial guess,
 #: 3 reach a relative residual of 2.6e-15 at worst over ``0 <= delta <
-#: DELTA_MAX`` and ``|b|`` from 1e-300 to 1e300 (a 2-D grid of 2.4e7 points,
+#: DELTA_MAX`` and ``|b|`` from 1e-300 to 1e300 (a 2-D grid of 1.9e7 points,
 #: densest at the inflection, and an adversarial search); 2 leave 2.6e-5.
 #: `tests/test_control_law.py` checks the 1e-12 of SPEC section 6.
 SOLVE_ITERATIONS = 3

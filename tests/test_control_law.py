@@ -85,6 +85,26 @@ def test_tau_residual_where_the_root_is_nearly_triple():
     assert rel.max() <= 1e-12, (rel.max(), b[rel.argmax()], d[rel.argmax()])
 
 
+@pytest.mark.slow
+def test_tau_residual_on_the_whole_range():
+    # the figure quoted at SOLVE_ITERATIONS: 1.9e7 points, delta over [0, 1/x*)
+    # (densest at 1/x*), |b| from 1e-300 to 1e300, both signs (about 35 s)
+    f = _scalar_solver()
+    ds = np.r_[np.linspace(0, DELTA_MAX, 1000, endpoint=False),
+               np.minimum(DELTA_MAX * (1 - np.logspace(-16, -0.5, 1000)), np.nextafter(DELTA_MAX, 0))]
+    bs = np.r_[np.linspace(0, 8, 2000), np.logspace(-300, 300, 666), np.logspace(-3, 3, 2000)]
+    fm = f.map(bs.size)
+    worst = 0.0
+    for sign in (-1.0, 1.0):
+        for d in ds:
+            b = sign * bs
+            y = np.array(fm(b, d)).ravel()
+            rel = np.abs(y * (1 + d * np.tanh(y)) - b) / np.maximum(np.abs(b), 1e-300)
+            assert np.all(np.isfinite(rel)), d
+            worst = max(worst, rel.max())
+    assert worst <= 1e-12, worst
+
+
 def test_hard_grid_defeats_a_weaker_solver():
     # the grid is hard enough to fail a solver one Halley step short (it leaves
     # 2.6e-5 at worst), so the test above can fail
