@@ -117,6 +117,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
         "DELTA_MAX": repr(float(DELTA_MAX)),
         "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in scenario.gains_vector()),
         "STACK_BYTES": str(8 * _stack_doubles(texts[f"{prefix}.c"]) + 8 * (f.sz_w() + 1)),
+        "OPERATIONS": str(operation_count(f)), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
     }
     for template, name in (("api.h", f"{prefix}_api.h"), ("api.c", f"{prefix}_api.c"),
                            ("testbench.c", f"{prefix}_testbench.c"), ("Makefile", "Makefile")):

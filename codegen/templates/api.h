@@ -4,7 +4,10 @@
  * "Adaptive Learning from Quantized Signals for AUV Formation Tracking
  * Control", eq. (49), with tau solved exactly (SPEC section 6). Call
  * @PREFIX@_eval(); it needs no heap and keeps no state: all work memory is on
- * the caller's stack (about @STACK_BYTES@ bytes), so it is reentrant.
+ * the caller's stack (about @STACK_BYTES@ bytes), so it is reentrant. Every
+ * valid call runs the same @OPERATIONS@ operations, with no data-dependent loop
+ * (eq. 49 takes a fixed @SOLVE_STEPS@ Halley steps); its time varies only with the
+ * argument-dependent paths inside libm's tanh, exp and log.
  *
  * Units: SI and radians. eta = [x y z phi theta psi] (NED, ZYX Euler angles),
  * nu = [u v w p q r] (body frame). gains = [k_e1 k_e2 k_ev epsilon delta tau_min].
