@@ -91,16 +91,15 @@ def check_delta(delta):
 def _tau_stages(n):
     """The solve of eq. (49) on ``n`` channels as SX Functions, in call order.
 
-    Each batch of library calls (the guesses' ``tanh``, ``log`` and ``exp``,
-    the ``tanh`` of each step) is a stage of its own, so the generated C issues
-    the ``n`` independent calls back to back instead of one channel's whole
-    chain after another (0.79 against 0.89 us per controller call). Called on
-    SX the stages inline into one expression: the same arithmetic, bit for
-    bit.
+    Each batch of library calls (the cubic guess's ``log`` and ``exp``, the
+    ``tanh`` of each step) is a stage of its own, so the generated C issues the
+    ``n`` independent calls back to back instead of one channel's whole chain
+    after another (0.79 against 0.89 us per controller call). Called on SX the
+    stages inline into one expression: the same arithmetic, bit for bit.
     """
     v = lambda name: ca.SX.sym(name, n)
     A, e_v, y, th, bb, sd, u2 = (v(k) for k in ("A", "e_v", "y", "tanh", "bb", "sd", "u2"))
-    arg_t, arg_p = v("tanh_arg"), v("cardano_arg")
+    arg_p = v("cardano_arg")
     epsilon, delta = ca.SX.sym("epsilon"), ca.SX.sym("delta")
     # reciprocals of the scalars once, so the channels multiply (a division is
     # as dear as a tanh on the dependency chain)
@@ -115,17 +114,20 @@ def _tau_stages(n):
     h = ca.fabs(abs_b - (X_STAR - delta)) * (0.5 / q)
     stages["setup"] = ca.Function(
         "tau_setup", [A, e_v, epsilon, delta],
-        ca.cse([abs_b, ca.if_else(neg, -delta, delta), abs_b * ca.if_else(neg, r_minus, r_plus),
-                h + ca.sqrt(h * h + (p * (1 / (3 * q))) ** 3)]),
-        ["A", "e_v", "epsilon", "delta"], ["bb", "sd", "tanh_arg", "cardano_arg"])
+        ca.cse([abs_b, ca.if_else(neg, -delta, delta), h + ca.sqrt(h * h + (p * (1 / (3 * q))) ** 3)]),
+        ["A", "e_v", "epsilon", "delta"], ["bb", "sd", "cardano_arg"])
     stages["guess_calls"] = ca.Function(
         # u^2 = arg^(2/3) as exp(2/3 log arg): 1.5 times faster than pow in
         # glibc, and a guess needs no last-bit accuracy (arg = 0 gives 0)
-        "tau_guess_calls", [arg_t, arg_p], [ca.tanh(arg_t), ca.exp(ca.log(arg_p) * (2 / 3))],
-        ["tanh_arg", "cardano_arg"], ["tanh", "u2"])
+        "tau_guess_calls", [arg_p], [ca.exp(ca.log(arg_p) * (2 / 3))],
+        ["cardano_arg"], ["u2"])
 
     lo, hi = bb * r_plus, bb * r_minus
-    y_asym = bb / (1 + sd * th)
+    # the asymptotic guess with the Pade [3/2] approximant of tanh, which is 1
+    # at x = 3 (within 2 % of tanh; a library tanh here cost 10 % of the call)
+    x = bb * ca.if_else(sd < 0, r_minus, r_plus)
+    x2 = x * x
+    y_asym = bb / (1 + sd * ca.if_else(x < 3, x * (27 + x2) / (27 + 9 * x2), 1))
     r = bb - (X_STAR - delta)
     a = ca.fabs(r)
     e = a * u2 / ((q * u2 + p * (1 / 3)) * u2 + p * p * (1 / (9 * q)))
@@ -133,9 +135,9 @@ def _tau_stages(n):
     w = CUBIC_GUESS_WINDOW
     use_cubic = ca.logic_and(ca.logic_and(sd < 0, delta > CUBIC_GUESS_DELTA), a < p * w + q * w ** 3)
     stages["guess"] = ca.Function(
-        "tau_guess", [bb, sd, th, u2, delta],
+        "tau_guess", [bb, sd, u2, delta],
         [ca.fmin(ca.fmax(ca.if_else(use_cubic, y_cubic, y_asym), lo), hi)],
-        ["bb", "sd", "tanh", "u2", "delta"], ["y"])
+        ["bb", "sd", "u2", "delta"], ["y"])
 
     stages["tanh"] = ca.Function("tau_tanh", [y], [ca.tanh(y)], ["y"], ["tanh"])
     sech2 = 1 - th * th
@@ -170,7 +172,7 @@ def solve_tau(A, e_v, epsilon, delta, iterations=SOLVE_ITERATIONS):
     left a residual of 7e-4). Two initial guesses cover the range:
 
     * asymptotic, ``|b| / (1 + s delta tanh(|b| / (1 + s delta)))``: exact as
-      ``y -> 0`` and ``y -> oo``;
+      ``y -> 0`` and ``y -> oo``, with a Pade approximant for this ``tanh``;
     * cubic, for ``s = -1`` and ``delta > CUBIC_GUESS_DELTA`` within
       `CUBIC_GUESS_WINDOW` of ``x*``: the root of the Taylor model ``psi(x*) +
       p e + q e^3`` (``psi(x*) = x* - delta``, ``p = 1 - delta x*``, ``q =
@@ -194,9 +196,8 @@ def solve_tau(A, e_v, epsilon, delta, iterations=SOLVE_ITERATIONS):
     tau : same type as `A`, shape (n,)
     """
     st = _tau_stages(A.numel())
-    bb, sd, tanh_arg, cardano_arg = st["setup"](A, e_v, epsilon, delta)
-    th, u2 = st["guess_calls"](tanh_arg, cardano_arg)
-    y = st["guess"](bb, sd, th, u2, delta)
+    bb, sd, cardano_arg = st["setup"](A, e_v, epsilon, delta)
+    y = st["guess"](bb, sd, st["guess_calls"](cardano_arg), delta)
     for _ in range(iterations):
         y = st["halley"](y, st["tanh"](y), bb, sd)
     return st["tau"](A, y, bb)

@@ -105,6 +105,30 @@ def test_tau_residual_on_the_whole_range():
     assert worst <= 1e-12, worst
 
 
+@pytest.mark.slow
+def test_tau_residual_survives_an_adversarial_search():
+    # Nelder-Mead on -log10(residual) over (log10 |b|, -log10(1 - delta x*))
+    # from the 20 worst of 6000 random starts per sign (about 30 s)
+    from scipy.optimize import minimize
+    f = _scalar_solver()
+    rng = np.random.default_rng(11)
+
+    def residual(x, sign):
+        x = np.atleast_2d(x)
+        b = sign * 10.0 ** x[:, 0]
+        d = np.clip(DELTA_MAX * (1 - 10.0 ** -np.maximum(x[:, 1], 0)), 0, np.nextafter(DELTA_MAX, 0))
+        return _residual(f, b, d)
+
+    worst = 0.0
+    for sign in (-1.0, 1.0):
+        starts = np.c_[rng.uniform(-4, 4, 6000), rng.uniform(-0.5, 16, 6000)]
+        for x0 in starts[np.argsort(-residual(starts, sign))[:20]]:
+            m = minimize(lambda x: -np.log10(residual(x, sign)[0] + 1e-30), x0, method="Nelder-Mead",
+                         options={"xatol": 1e-12, "fatol": 1e-8, "maxiter": 500})
+            worst = max(worst, 10 ** -m.fun)
+    assert worst <= 1e-12, worst
+
+
 def test_hard_grid_defeats_a_weaker_solver():
     # the grid is hard enough to fail a solver one Halley step short (it leaves
     # 2.6e-5 at worst), so the test above can fail
