@@ -94,15 +94,15 @@ def _tau_stages(n):
     Each batch of library calls (the cubic guess's ``log`` and ``exp``, the
     ``tanh`` of each step) is a stage of its own, so the generated C issues the
     ``n`` independent calls back to back instead of one channel's whole chain
-    after another (0.79 against 0.89 us per controller call). Called on SX the
+    after another (measured: a controller call 11 % faster). Called on SX the
     stages inline into one expression: the same arithmetic, bit for bit.
     """
     v = lambda name: ca.SX.sym(name, n)
     A, e_v, y, th, bb, sd, u2 = (v(k) for k in ("A", "e_v", "y", "tanh", "bb", "sd", "u2"))
     arg_p = v("cardano_arg")
     epsilon, delta = ca.SX.sym("epsilon"), ca.SX.sym("delta")
-    # reciprocals of the scalars once, so the channels multiply (a division is
-    # as dear as a tanh on the dependency chain)
+    # reciprocals of the scalars once, so the channels multiply (a division
+    # has several times the latency of a multiplication)
     r_plus, r_minus = 1 / (1 + delta), 1 / (1 - delta)
     p = 1 - delta * X_STAR                       # psi'(x*), s = -1
     q = delta * (X_STAR * SECH2_X_STAR / 3)      # psi'''(x*) / 6, s = -1
@@ -124,7 +124,7 @@ def _tau_stages(n):
 
     lo, hi = bb * r_plus, bb * r_minus
     # the asymptotic guess with the Pade [3/2] approximant of tanh, which is 1
-    # at x = 3 (within 2 % of tanh; a library tanh here cost 10 % of the call)
+    # at x = 3 (within 2 % of tanh; a library tanh here cost 4 to 8 % of the call)
     x = bb * ca.if_else(sd < 0, r_minus, r_plus)
     x2 = x * x
     y_asym = bb / (1 + sd * ca.if_else(x < 3, x * (27 + x2) / (27 + 9 * x2), 1))
