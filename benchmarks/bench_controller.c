@@ -6,8 +6,9 @@
  *   bench_controller N REPEATS varied   1024 seeded inputs spread over the
  *                                       operating range (delta over [0, 1/x*)),
  *                                       cycled: one line per repeat, ns per
- *                                       call; then "worst" and the largest
- *                                       per-input mean (N/1024 calls each)
+ *                                       call; then "worst": the slowest
+ *                                       input, each timed as the fastest of 5
+ *                                       batches of N/5120 calls, one per pass
  *
  * The timing of libm's tanh/exp/log depends a little on the argument, so the
  * varied mode is the one to read for a worst case. */
@@ -94,17 +95,29 @@ int main(int argc, char** argv) {
         printf("%.3f\n", (now_ns() - a) / (double)n);
     }
     if (varied) {
-        long per = n / N_INPUTS > 10 ? n / N_INPUTS : 10;
+        /* per input, the fastest of 5 batches taken in 5 separate passes over
+           the table: a preemption or an interrupt inflates one batch, not the
+           figure; then the slowest input */
+        static double best[N_INPUTS];
+        long per = n / N_INPUTS / 5 > 10 ? n / N_INPUTS / 5 : 10;
         double worst = 0.0;
-        int i;
+        int i, pass;
         for (i = 0; i < N_INPUTS; ++i) {
-            double a = now_ns(), t;
-            for (k = 0; k < per; ++k) {
-                bad += auvsym_controller_eval(&table[i], &out) != AUVSYM_CONTROLLER_OK;
-                sink += out.tau[0];
+            best[i] = 1e300;
+        }
+        for (pass = 0; pass < 5; ++pass) {
+            for (i = 0; i < N_INPUTS; ++i) {
+                double a = now_ns(), t;
+                for (k = 0; k < per; ++k) {
+                    bad += auvsym_controller_eval(&table[i], &out) != AUVSYM_CONTROLLER_OK;
+                    sink += out.tau[0];
+                }
+                t = (now_ns() - a) / (double)per;
+                best[i] = t < best[i] ? t : best[i];
             }
-            t = (now_ns() - a) / (double)per;
-            worst = t > worst ? t : worst;
+        }
+        for (i = 0; i < N_INPUTS; ++i) {
+            worst = best[i] > worst ? best[i] : worst;
         }
         printf("worst %.3f\n", worst);
     }
