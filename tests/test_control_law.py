@@ -108,7 +108,7 @@ def test_tau_residual_on_the_whole_range():
 @pytest.mark.slow
 def test_tau_residual_survives_an_adversarial_search():
     # Nelder-Mead on -log10(residual) over (log10 |b|, -log10(1 - delta x*))
-    # from the 20 worst of 6000 random starts per sign (about 30 s)
+    # from the 20 worst of 6000 random starts per sign (a few seconds)
     from scipy.optimize import minimize
     f = _scalar_solver()
     rng = np.random.default_rng(11)
