@@ -98,6 +98,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
 
     vehicle = scenario.agents[agent].model
     f = controller_function(vehicle, name=prefix)
+    operations = operation_count(f)
     texts = {}
     with tempfile.TemporaryDirectory() as tmp:
         cwd = os.getcwd()
@@ -117,13 +118,13 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
         "DELTA_MAX": repr(float(DELTA_MAX)),
         "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in scenario.gains_vector()),
         "STACK_BYTES": str(8 * _stack_doubles(texts[f"{prefix}.c"]) + 8 * (f.sz_w() + 1)),
-        "OPERATIONS": str(operation_count(f)), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
+        "OPERATIONS": str(operations), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
     }
     for template, name in (("api.h", f"{prefix}_api.h"), ("api.c", f"{prefix}_api.c"),
                            ("testbench.c", f"{prefix}_testbench.c"), ("Makefile", "Makefile")):
         texts[name] = _fill((_TEMPLATES / template).read_text(), subst)
 
-    manifest = _manifest(scenario, agent, vehicle, f, prefix, texts)
+    manifest = _manifest(scenario, agent, vehicle, f, operations, prefix, texts)
     texts["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     files = {}
     for name, text in texts.items():  # manifest.json is last: dicts keep insertion order
@@ -156,7 +157,7 @@ def _write_atomic(path, text):
     return path
 
 
-def _manifest(scenario, agent, vehicle, f, prefix, texts):
+def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
     def io(table):
         return [{"name": n, "size": s, "unit": u, "meaning": m} for n, s, u, m in table]
     return {
@@ -172,7 +173,7 @@ def _manifest(scenario, agent, vehicle, f, prefix, texts):
                                        [float(g) for g in scenario.gains_vector()]))},
         "vehicle": {"name": vehicle.name, "mass": vehicle.mass, "M_diag": np.diag(vehicle.M).tolist()},
         "casadi_version": ca.__version__, "auvsym_version": auvsym.__version__,
-        "instructions": operation_count(f), "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
+        "instructions": operations, "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
                                                           "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w())},
         "tau_solver": {"method": "Halley steps from a clipped asymptotic or cubic guess",
                        "iterations": SOLVE_ITERATIONS, "relative_residual_max": 1e-12},

@@ -74,9 +74,12 @@ def _hard_grid():
     return -B.ravel(), D.ravel()
 
 
-def _residual(f, b, d):
-    y = np.array(f.map(b.size)(b, d)).ravel()
+def _eq49_residual(y, b, d):
     return np.abs(y * (1 + d * np.tanh(y)) - b) / np.maximum(np.abs(b), 1e-300)
+
+
+def _residual(f, b, d):
+    return _eq49_residual(np.array(f.map(b.size)(b, d)).ravel(), b, d)
 
 
 def test_tau_residual_where_the_root_is_nearly_triple():
@@ -98,8 +101,7 @@ def test_tau_residual_on_the_whole_range():
     for sign in (-1.0, 1.0):
         for d in ds:
             b = sign * bs
-            y = np.array(fm(b, d)).ravel()
-            rel = np.abs(y * (1 + d * np.tanh(y)) - b) / np.maximum(np.abs(b), 1e-300)
+            rel = _eq49_residual(np.array(fm(b, d)).ravel(), b, d)
             assert np.all(np.isfinite(rel)), d
             worst = max(worst, rel.max())
     assert worst <= 1e-12, worst
