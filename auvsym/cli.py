@@ -8,15 +8,33 @@ above it (verification, codegen, reports).
 
 import argparse
 import json
+import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from .errors import AuvsymError, AuvsymRuntimeError
+from .files import json_text, output_dir
 
 __all__ = ["main", "EXIT_OK", "EXIT_FINDING", "EXIT_USAGE", "EXIT_RUNTIME"]
 
 EXIT_OK, EXIT_FINDING, EXIT_USAGE, EXIT_RUNTIME = 0, 1, 2, 3
+#: Exit status after SIGINT or SIGTERM: 128 + the signal's number, as shells do.
+EXIT_SIGNAL = 128
+#: Largest --samples accepted (the memory estimate may refuse fewer).
+MAX_SAMPLES = 10 ** 8
+
+EXIT_CODES = """exit codes:
+  0    done (verify, report: the scenario is admissible and no corrected claim fails)
+  1    done, but not admissible or a corrected claim of the paper fails
+  2    bad input or usage: one line on stderr naming the file, key and value
+       (also: an output directory in use by another run, a run too large to fit in memory)
+  3    runtime failure (no C compiler, integrator failure, divergence, disk full):
+       partial results are kept, nothing poses as complete
+  130  interrupted (SIGINT); 143 terminated (SIGTERM): temporaries removed, no result written
+scenario and vehicle files are untrusted input: nothing in them is executed (see the README,
+"Security and robustness")."""
 
 
 class UsageError(AuvsymError):
@@ -37,8 +55,12 @@ def build_parser():
     """The argument parser of ``auvsym``."""
     parser = _Parser(prog="auvsym", description=(
         "Adaptive formation tracking of AUVs under quantized measurements and inputs: "
-        "model, verification of the paper's claims, C code generation, simulation, reports."))
+        "model, verification of the paper's claims, C code generation, simulation, reports."),
+        epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add = sub.add_parser
+    sub.add_parser = lambda *a, **kw: _add(*a, epilog=EXIT_CODES,
+                                           formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
@@ -47,8 +69,8 @@ def build_parser():
     p.add_argument("--json", action="store_true", help="print JSON instead of TOML")
     p = sub.add_parser("verify", help="check the paper's claims on the scenario (the claims ledger)")
     _scenario_arg(p)
-    p.add_argument("--samples", type=_positive_int, default=10_000,
-                   help="samples per sampled check (default 10000)")
+    p.add_argument("--samples", type=_samples, default=10_000,
+                   help=f"samples per sampled check, 1..{MAX_SAMPLES} (default 10000)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the ledger as one JSON object")
 
@@ -78,7 +100,8 @@ def build_parser():
     p = sub.add_parser("report", help="the paper's claims next to verification and simulation (HTML)")
     _scenario_arg(p)
     p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/)")
-    p.add_argument("--samples", type=_positive_int, default=10_000, help="samples per sampled check")
+    p.add_argument("--samples", type=_samples, default=10_000,
+                   help=f"samples per sampled check, 1..{MAX_SAMPLES} (default 10000)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed")
     p.add_argument("--sweep-duration", type=_positive_float, default=20.0,
                    help="horizon of each sweep simulation in s (default 20)")
@@ -87,29 +110,30 @@ def build_parser():
 
 def _positive_float(text):
     try:
-        value = float(text)
+        value = float(text) if len(text) <= 60 else float("nan")
     except ValueError:
         value = float("nan")
     if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text[:60]!r}")
     return value
 
 
-def _int_at_least(minimum, what):
-    """argparse type: an integer >= minimum."""
+def _int_in(minimum, maximum, what):
+    """argparse type: an integer in minimum..maximum."""
     def parse(text):
         try:
-            value = int(text)
+            value = int(text) if len(text) <= 30 else None
         except ValueError:
             value = None
-        if value is None or value < minimum:
-            raise argparse.ArgumentTypeError(f"must be a {what} integer, got {text!r}")
+        if value is None or not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text[:60]!r}")
         return value
     return parse
 
 
-_positive_int = _int_at_least(1, "positive")
-_nonneg_int = _int_at_least(0, "non-negative")
+_positive_int = _int_in(1, 2 ** 62, "a positive integer")
+_nonneg_int = _int_in(0, 2 ** 63 - 1, "a non-negative integer")
+_samples = _int_in(1, MAX_SAMPLES, f"an integer from 1 to {MAX_SAMPLES}")
 
 
 def _progress(label):
@@ -141,7 +165,7 @@ def cmd_verify(args):
     scenario = load_scenario(args.scenario)
     ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
     if args.json:
-        print(json.dumps(ledger.to_json(), indent=1, allow_nan=False, default=str))
+        print(json_text(ledger.to_json(), indent=1), end="")
     else:
         print(ledger.table())
     return ledger.exit_code
@@ -187,7 +211,8 @@ class _Progress:
 
 def compiled_controllers(scenario, build_dir):
     """The agents' controllers as generated C, compiled and loaded with
-    casadi.external (one library per vehicle type).
+    casadi.external: one library per distinct vehicle, identified by its
+    content (`auvsym.vehicle.Vehicle.digest`), never by its name.
 
     Returns
     -------
@@ -197,38 +222,39 @@ def compiled_controllers(scenario, build_dir):
     """
     import casadi as ca
     from codegen import compile_shared, generate
-    by_vehicle, functions, per_agent = {}, [], []
-    for i, agent in enumerate(scenario.agents):
-        name = agent.model.name
-        if name not in by_vehicle:
-            gen = generate(scenario, agent=i, out_dir=Path(build_dir) / name)
-            so = str(compile_shared(gen))
-            by_vehicle[name] = (ca.external(gen.prefix, so), gen.prefix, so)
-        functions.append(by_vehicle[name][0])
-        per_agent.append(by_vehicle[name][1:])
-    return functions, sorted({so for *_, so in by_vehicle.values()}), per_agent
+    functions, per_agent, libraries = [None] * scenario.n, [None] * scenario.n, []
+    for digest, (vehicle, agents) in scenario.vehicles.items():
+        # the directory is named by the digest: dlopen caches libraries by path,
+        # so two vehicles must never share one
+        gen = generate(scenario, agent=agents[0], out_dir=Path(build_dir) / digest[:24])
+        so = str(compile_shared(gen))
+        f = ca.external(gen.prefix, so)
+        libraries.append(so)
+        for i in agents:
+            functions[i], per_agent[i] = f, (gen.prefix, so)
+    return functions, sorted(libraries), per_agent
 
 
 def run_simulation(scenario, out, duration=None, dt=None, integrator=None, controller="c",
                    save_every=None, jit=None, label="simulating", compiled=None):
-    """Simulate and write the outputs; shared by simulate and report."""
+    """Simulate and write the outputs, holding the lock of `out`; shared by
+    simulate and report."""
     from .simulation import DivergenceError, simulate, write_outputs
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
-    if controller == "c":
-        controllers, libraries, _ = compiled or compiled_controllers(scenario, out / "controller")
-    else:
-        controllers, libraries = None, None
-    try:
-        result = simulate(scenario, controllers=controllers, controller_label=controller,
-                          duration=duration, dt=dt, integrator=integrator, save_every=save_every,
-                          jit=jit, libraries=libraries, progress=_Progress(label))
-    except DivergenceError as exc:
-        write_outputs(exc.result, out)
-        raise
-    write_outputs(result, out)
-    return result
+    with output_dir(out, "--out") as out:
+        (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
+        if controller == "c":
+            controllers, libraries, _ = compiled or compiled_controllers(scenario, out / "controller")
+        else:
+            controllers, libraries = None, None
+        try:
+            result = simulate(scenario, controllers=controllers, controller_label=controller,
+                              duration=duration, dt=dt, integrator=integrator, save_every=save_every,
+                              jit=jit, libraries=libraries, progress=_Progress(label), notify=_progress)
+        except DivergenceError as exc:
+            write_outputs(exc.result, out)
+            raise
+        write_outputs(result, out)
+        return result
 
 
 def cmd_simulate(args):
@@ -239,7 +265,7 @@ def cmd_simulate(args):
                             args.save_every, False if args.no_jit else None)
     s = result.summary
     if args.json:
-        print(json.dumps(s, indent=2))
+        print(json_text(s), end="")
     else:
         print(f"{scenario.name}: {s['steps']} steps of {s['dt']:g} s ({s['duration']:g} s), integrator "
               f"{s['integrator']}, controller {s['controller']} (jit {s['jit']}), {s['wall_time_s']:.1f} s wall")
@@ -261,14 +287,21 @@ DELTAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8)
 
 
 def cmd_report(args):
-    from reports import MARKER, build_report, check_out_dir, delta_sweep, sigma_sweep
-    from verification import theorem1, verify
+    from reports import MARKER, check_out_dir, prepare_out_dir
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name
     if not check_out_dir(out):
         raise UsageError(f"--out {str(out)!r}: exists and is not an auvsym report directory (no {MARKER}); "
                          f"refusing to overwrite it")
+    with output_dir(out, "--out"):
+        prepare_out_dir(out)
+        return _report(args, scenario, out)
+
+
+def _report(args, scenario, out):
+    from reports import build_report, delta_sweep, sigma_sweep
+    from verification import theorem1, verify
     start = time.perf_counter()
     ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
     _progress("compiling the controllers")
@@ -286,27 +319,53 @@ def cmd_report(args):
     print(f"report written to {index} ({time.perf_counter() - start:.0f} s); "
           f"verdicts: {len(ledger.failed)} corrected claim(s) fail ({', '.join(c.id for c in ledger.failed) or 'none'}), "
           f"admissible: {ledger.admissible}")
-    return EXIT_OK
+    return ledger.exit_code
 
 
 COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen,
             "simulate": cmd_simulate, "report": cmd_report}
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that cleanups run."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv=None):
     """Entry point; returns the exit code."""
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
     except AuvsymError as exc:
-        print(f"auvsym: error: {exc}", file=sys.stderr)
+        print(f"auvsym: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except AuvsymRuntimeError as exc:
         print(f"auvsym: failed: {exc}", file=sys.stderr)
         return EXIT_RUNTIME
-    except KeyboardInterrupt:
-        print("\nauvsym: interrupted; no result was written", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        sig = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
+        print(f"\nauvsym: {'terminated' if sig == signal.SIGTERM else 'interrupted'}; "
+              f"temporaries removed, no result was written", file=sys.stderr)
+        return EXIT_SIGNAL + sig
+    except MemoryError:
+        print("auvsym: failed: out of memory", file=sys.stderr)
+        return EXIT_RUNTIME
+    except Exception as exc:  # a bug: say so in one line; AUVSYM_DEBUG=1 shows the traceback
+        if os.environ.get("AUVSYM_DEBUG"):
+            raise
+        print(f"auvsym: internal error: {type(exc).__name__}: {_one_line(exc)} "
+              f"(a bug in auvsym; rerun with AUVSYM_DEBUG=1 for the traceback)", file=sys.stderr)
+        return EXIT_RUNTIME
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _one_line(exc):
+    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":

@@ -5,8 +5,8 @@ result (see ``verification``), never an exception. All subclass ``ValueError``
 so callers that only know the built-ins still catch them.
 """
 
-__all__ = ["AuvsymError", "AuvsymRuntimeError", "ScenarioError", "VehicleError", "ExpressionError",
-           "GraphError", "PitchSingularityError", "InadmissibleError"]
+__all__ = ["AuvsymError", "AuvsymRuntimeError", "FileValueError", "ScenarioError", "VehicleError", "ExpressionError",
+           "GraphError", "PitchSingularityError", "InadmissibleError", "OutputError"]
 
 
 class AuvsymError(ValueError):
@@ -18,8 +18,8 @@ class AuvsymRuntimeError(RuntimeError):
     the CLI exits 3, keeping partial results."""
 
 
-class ScenarioError(AuvsymError):
-    """A scenario file is invalid.
+class FileValueError(AuvsymError):
+    """A value read from a scenario or vehicle file is invalid.
 
     Parameters
     ----------
@@ -28,22 +28,24 @@ class ScenarioError(AuvsymError):
     key : str
         Dotted key of the offending value, e.g. ``"gains.k_e1"``.
     value : object
-        The offending value as read.
+        The offending value as read (quoted in the message by
+        `auvsym.validation.short_repr`: at most 200 characters).
     reason : str
         What is wrong with it.
     """
 
     def __init__(self, source, key, value, reason):
+        from .validation import short_repr
         self.source, self.key, self.value, self.reason = source, key, value, reason
-        super().__init__(f"{source}: {key} = {value!r}: {reason}")
+        super().__init__(f"{source}: {key} = {short_repr(value)}: {reason}")
 
 
-class VehicleError(AuvsymError):
-    """A vehicle description is invalid (same fields as ``ScenarioError``)."""
+class ScenarioError(FileValueError):
+    """A scenario file is invalid."""
 
-    def __init__(self, source, key, value, reason):
-        self.source, self.key, self.value, self.reason = source, key, value, reason
-        super().__init__(f"{source}: {key} = {value!r}: {reason}")
+
+class VehicleError(FileValueError):
+    """A vehicle description is invalid."""
 
 
 class ExpressionError(AuvsymError):
@@ -60,3 +62,8 @@ class PitchSingularityError(AuvsymError):
 
 class InadmissibleError(AuvsymError):
     """A parameter lies outside the range where the control law is defined."""
+
+
+class OutputError(AuvsymError):
+    """An output location cannot be used (exists as a file, not writable,
+    locked by another run)."""

@@ -10,11 +10,13 @@ Nothing is ever passed to ``eval``. Derivatives come from CasADi
 import ast
 import dataclasses
 import functools
+import math
 
 import casadi as ca
 import numpy as np
 
 from .errors import ExpressionError
+from .validation import short_repr
 
 __all__ = ["FUNCTIONS", "parse_expression", "Reference"]
 
@@ -32,6 +34,9 @@ _BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b,
            ast.Mult: lambda a, b: a * b, ast.Div: lambda a, b: a / b,
            ast.Pow: lambda a, b: a ** b}
 _MAX_LENGTH = 2000
+#: Deepest nesting of an expression's syntax tree (each operator, call or
+#: sign is a level); deeper ones are refused before any recursion limit.
+_MAX_DEPTH = 100
 
 
 def parse_expression(text, t):
@@ -61,14 +66,25 @@ def parse_expression(text, t):
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         raise ExpressionError(f"syntax error: {exc.msg}") from None
-    return _walk(tree.body, t)
+    except (RecursionError, MemoryError, ValueError):
+        raise ExpressionError(f"nested deeper than {_MAX_DEPTH} levels") from None
+    return _walk(tree.body, t, 0)
 
 
-def _walk(node, t):
+def _walk(node, t, depth):
+    if depth > _MAX_DEPTH:
+        raise ExpressionError(f"nested deeper than {_MAX_DEPTH} levels")
+    depth += 1
     if isinstance(node, ast.Constant):
         if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
-            raise ExpressionError(f"constant {node.value!r} is not a real number")
-        return ca.SX(float(node.value))
+            raise ExpressionError(f"constant {short_repr(node.value, 60)} is not a real number")
+        try:
+            value = float(node.value)
+        except OverflowError:
+            value = float("inf")
+        if not math.isfinite(value):
+            raise ExpressionError(f"constant {short_repr(node.value, 60)} is not a finite double")
+        return ca.SX(value)
     if isinstance(node, ast.Name):
         if node.id == "t":
             return t
@@ -77,19 +93,19 @@ def _walk(node, t):
         raise ExpressionError(f"unknown name {node.id!r} (allowed: t, pi, e and functions "
                               f"{', '.join(sorted(FUNCTIONS))})")
     if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-        return _BINOPS[type(node.op)](_walk(node.left, t), _walk(node.right, t))
+        return _BINOPS[type(node.op)](_walk(node.left, t, depth), _walk(node.right, t, depth))
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
-        operand = _walk(node.operand, t)
+        operand = _walk(node.operand, t, depth)
         return -operand if isinstance(node.op, ast.USub) else operand
     if isinstance(node, ast.Call):
         if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
-            name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
-            raise ExpressionError(f"call of {name!r} is not allowed (allowed functions: "
+            name = node.func.id if isinstance(node.func, ast.Name) else type(node.func).__name__
+            raise ExpressionError(f"call of {short_repr(name, 60)} is not allowed (allowed functions: "
                                   f"{', '.join(sorted(FUNCTIONS))})")
         arity, fn = FUNCTIONS[node.func.id]
         if node.keywords or len(node.args) != arity:
             raise ExpressionError(f"{node.func.id}() takes {arity} positional argument(s)")
-        return fn(*[_walk(a, t) for a in node.args])
+        return fn(*[_walk(a, t, depth) for a in node.args])
     raise ExpressionError(f"{type(node).__name__} is not allowed in an expression "
                           f"(only numbers, t, pi, e, + - * / ** and whitelisted functions)")
 

@@ -11,7 +11,6 @@ import dataclasses
 import functools
 import hashlib
 import json
-import math
 import tomllib
 from pathlib import Path
 
@@ -20,10 +19,12 @@ import numpy as np
 
 from .control_law import DELTA_MAX
 from .errors import AuvsymError, ExpressionError, GraphError, ScenarioError
+from .files import read_input
 from .graph import Graph
 from .kinematics import PITCH_LIMIT
 from .reference import Reference, parse_expression
-from .vehicle import load_vehicle
+from .validation import REQUIRED, TableReader
+from .vehicle import load_vehicle, resolve_vehicle
 
 __all__ = ["Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
            "ObserverSettings", "SimulationSettings", "Disturbance", "Scenario",
@@ -32,14 +33,13 @@ __all__ = ["Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
 _DATA = Path(__file__).parent / "data" / "scenarios"
 #: CasADi integrator plugins the simulation accepts.
 INTEGRATORS = ("rk", "cvodes", "idas", "collocation")
-_REQUIRED = object()
 
 
 @dataclasses.dataclass(frozen=True)
 class Agent:
     """One AUV of the fleet."""
 
-    vehicle: str  #: built-in vehicle name or path, as written in the file
+    vehicle: str  #: built-in vehicle name, or the vehicle file's absolute path
     eta0: tuple  #: initial pose (m, rad), shape (6,)
     nu0: tuple  #: initial body velocity (m/s, rad/s), shape (6,)
     offset: tuple  #: formation offset d_i (m), shape (3,)
@@ -178,9 +178,24 @@ class Scenario:
 
     @functools.cached_property
     def digest(self):
-        """SHA-256 of the canonical JSON of `to_dict` (reproducibility stamp)."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """SHA-256 of the canonical JSON of `to_dict`, each agent's vehicle
+        given by its content digest instead of its file (reproducibility
+        stamp: it changes when any number of the scenario or of a vehicle
+        changes, and not when a file is moved)."""
+        d = self.to_dict()
+        for agent, a in zip(d["agent"], self.agents):
+            agent["vehicle"] = a.model.digest
+        blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
+
+    @property
+    def vehicles(self):
+        """The distinct vehicles of the fleet, by content, in order of first
+        appearance: ``{digest: (Vehicle, [agent indices])}``."""
+        out = {}
+        for i, a in enumerate(self.agents):
+            out.setdefault(a.model.digest, (a.model, []))[1].append(i)
+        return out
 
 
 # ----- loading ------------------------------------------------------------
@@ -197,6 +212,11 @@ def builtin_scenarios():
 def load_scenario(name_or_path):
     """Load and validate a scenario from a built-in name or a TOML path.
 
+    Scenario files are untrusted input: nothing in them is executed, and
+    every value is validated here (names against
+    `auvsym.validation.NAME_GRAMMAR`, numbers within
+    `auvsym.validation.MAGNITUDE_MAX`, expressions by a whitelist parser).
+
     Raises
     ------
     ScenarioError
@@ -208,99 +228,12 @@ def load_scenario(name_or_path):
         path, src = builtin, f"<built-in scenario {text_path}>"
     else:
         path, src = Path(text_path), text_path
-        if not path.is_file():
+        if not path.exists() and not path.is_symlink():
             names = ", ".join(n for n, _ in builtin_scenarios())
             raise ScenarioError(src, "<file>", text_path,
                                 f"no such file or built-in scenario (built-in: {names})")
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(src, "<file>", text_path, f"cannot read: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(src, "<file>", text_path, f"invalid TOML: {exc}") from None
-    return _build(_Reader(src, data), path.parent, default_name=path.stem)
-
-
-class _Reader:
-    """Typed access to one TOML table; tracks the dotted path and unknown keys."""
-
-    def __init__(self, src, data, path=""):
-        self.src, self.data, self.path, self.used = src, data, path, set()
-
-    def key(self, key):
-        return f"{self.path}{key}"
-
-    def error(self, key, value, reason):
-        return ScenarioError(self.src, self.key(key), value, reason)
-
-    def has(self, key):
-        return key in self.data
-
-    def raw(self, key, default=_REQUIRED):
-        self.used.add(key)
-        if key not in self.data:
-            if default is _REQUIRED:
-                raise self.error(key, None, "missing required key")
-            return default
-        return self.data[key]
-
-    def number(self, key, default=_REQUIRED, check=None, reason=""):
-        value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.error(key, value, "must be a finite number")
-        if check is not None and not check(value):
-            raise self.error(key, value, reason)
-        return float(value)
-
-    def integer(self, key, default=_REQUIRED, minimum=0):
-        value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, value, "must be an integer")
-        if value < minimum:
-            raise self.error(key, value, f"must be >= {minimum}")
-        return value
-
-    def boolean(self, key, default=_REQUIRED):
-        value = self.raw(key, default)
-        if not isinstance(value, bool):
-            raise self.error(key, value, "must be true or false")
-        return value
-
-    def string(self, key, default=_REQUIRED, choices=None):
-        value = self.raw(key, default)
-        if not isinstance(value, str):
-            raise self.error(key, value, "must be a string")
-        if choices is not None and value not in choices:
-            raise self.error(key, value, f"must be one of {', '.join(map(repr, choices))}")
-        return value
-
-    def vector(self, key, n, default=_REQUIRED, nonneg=False):
-        value = self.raw(key, default)
-        if not isinstance(value, list) or len(value) != n:
-            raise self.error(key, value, f"must be a list of {n} numbers")
-        for k, v in enumerate(value):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ScenarioError(self.src, f"{self.key(key)}[{k}]", v, "must be a finite number")
-            if nonneg and v < 0:
-                raise ScenarioError(self.src, f"{self.key(key)}[{k}]", v, "must be non-negative")
-        return tuple(float(v) for v in value)
-
-    def table(self, key, required=False):
-        value = self.raw(key, _REQUIRED if required else {})
-        if not isinstance(value, dict):
-            raise self.error(key, value, "must be a table")
-        return _Reader(self.src, value, f"{self.key(key)}.")
-
-    def tables(self, key):
-        value = self.raw(key)
-        if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
-            raise self.error(key, value, "must be one or more [[agent]] tables")
-        return [_Reader(self.src, v, f"{self.key(key)}[{k + 1}].") for k, v in enumerate(value)]
-
-    def finish(self):
-        for key in self.data:
-            if key not in self.used:
-                raise self.error(key, self.data[key], "unknown key")
+    data = read_input(path, src, ScenarioError)
+    return _build(TableReader(src, data, ScenarioError), path.parent, default_name=path.stem)
 
 
 def _positive(x):
@@ -311,14 +244,22 @@ def _unit_open(x):
     return 0 < x < 1
 
 
+#: Most agents a scenario may have.
+MAX_AGENTS = 100_000
+
+
 def _build(r, base_dir, default_name):
-    name = r.string("name", default_name)
+    name = r.name("name", default_name)
     description = r.string("description", "")
-    agents = [_agent(a, base_dir) for a in r.tables("agent")]
+    tables = r.tables("agent", "agent")
+    if len(tables) > MAX_AGENTS:
+        raise r.error("agent", f"<{len(tables)} tables>", f"at most {MAX_AGENTS} agents are supported")
+    vehicles = {}
+    agents = [_agent(a, base_dir, vehicles) for a in tables]
     n = len(agents)
 
     g = r.table("graph", required=n > 1)
-    edges_raw = g.raw("edges", _REQUIRED if n > 1 else [])
+    edges_raw = g.raw("edges", REQUIRED if n > 1 else [])
     if not isinstance(edges_raw, list):
         raise g.error("edges", edges_raw, "must be a list of [i, j] pairs")
     edges = []
@@ -329,11 +270,9 @@ def _build(r, base_dir, default_name):
         if not all(1 <= v <= n for v in e):
             raise ScenarioError(r.src, f"graph.edges[{k}]", e, f"names an agent outside 1..{n}")
         edges.append((e[0] - 1, e[1] - 1))
-    weights = g.raw("weights", [1.0] * len(edges))
-    if not isinstance(weights, list) or len(weights) != len(edges):
-        raise g.error("weights", weights, f"must be a list of {len(edges)} positive numbers")
+    weights = g.vector("weights", len(edges), [1.0] * len(edges))
     for k, w in enumerate(weights):
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w > 0):
+        if not w > 0:
             raise ScenarioError(r.src, f"graph.weights[{k}]", w, "must be a positive number")
     g.finish()
     try:
@@ -414,12 +353,17 @@ def _forbid(t, key, kind):
         raise t.error(key, t.data[key], f"has no meaning with kind = {kind!r}")
 
 
-def _agent(a, base_dir):
-    vehicle = a.string("vehicle", "remus100")
-    try:
-        model = load_vehicle(vehicle, str(base_dir))
-    except AuvsymError as exc:
-        raise a.error("vehicle", vehicle, str(exc)) from None
+def _agent(a, base_dir, vehicles):
+    """One [[agent]] table; `vehicles` caches the vehicles read so far."""
+    vehicle = a.string("vehicle", "remus100", max_length=4096)
+    path, src = resolve_vehicle(vehicle, str(base_dir))
+    if vehicle not in vehicles:
+        try:
+            vehicles[vehicle] = load_vehicle(vehicle, str(base_dir))
+        except AuvsymError as exc:
+            raise a.error("vehicle", vehicle, str(exc)) from None
+    model = vehicles[vehicle]
+    vehicle = vehicle if src.startswith("<built-in") else str(path.resolve())
     eta0 = a.vector("eta0", 6)
     if abs(eta0[4]) >= PITCH_LIMIT:
         raise ScenarioError(a.src, a.key("eta0[4]"), eta0[4],
@@ -467,7 +411,7 @@ def scenario_to_toml(scenario):
     """The resolved scenario as TOML text that `load_scenario` reads back to
     the same values."""
     d = scenario.to_dict()
-    lines = [f"# resolved scenario {scenario.name!r} (from {scenario.source}), every default filled in",
+    lines = [f"# resolved scenario {json.dumps(scenario.name)} (from {json.dumps(scenario.source)}), every default filled in",
              f"name = {_toml(d['name'])}", f"description = {_toml(d['description'])}", ""]
     for agent in d["agent"]:
         lines.append("[[agent]]")
@@ -500,7 +444,22 @@ def _toml(v):
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)  # a JSON string is a valid TOML basic string
+        return _toml_string(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def _toml_string(text):
+    """A TOML basic string: quotes, backslashes and control characters
+    escaped, every other character (any Unicode) written as is."""
+    out = ['"']
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ch < " " or ch == "\x7f":
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    out.append('"')
+    return "".join(out)

@@ -17,9 +17,10 @@ switch counts and peak forces are accumulated inside the step, at every step,
 so the summary does not depend on what is saved.
 """
 
+import contextlib
 import dataclasses
 import json
-import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -27,14 +28,16 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .budget import LONG_RUN_S, estimate_simulation
 from .closed_loop import FleetClosedLoop
 from .errors import AuvsymError, AuvsymRuntimeError
+from .files import atomic_write, json_text, sha256_file
 from .kinematics import PITCH_LIMIT
 from .observers import ObserverNetwork
 from .quantizers import hysteresis_levels, hysteresis_step
 
 __all__ = ["INTEGRATOR_OPTIONS", "FleetSimulator", "SimulationResult", "DivergenceError",
-           "simulate", "write_outputs", "METRICS"]
+           "simulate", "write_outputs", "check_outputs", "METRICS", "OUTPUT_FILES"]
 
 #: Options of each CasADi integrator plugin. ``rk`` and ``collocation`` take
 #: one step per control period (dt is small against every time constant the
@@ -56,6 +59,8 @@ METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
            "formation_error_max", "centroid_error")
 #: States beyond these are divergence: |e1_i| (m), |nu_i| (m/s, rad/s).
 SANITY = {"e1": 1e4, "nu": 1e3}
+#: The files a run writes before ``summary.json``, whose digests it records.
+OUTPUT_FILES = ("trajectory.npz", "trajectory.csv")
 
 
 class DivergenceError(AuvsymRuntimeError):
@@ -240,9 +245,12 @@ class FleetSimulator:
         record = ca.vertcat(tz, *[ca.vertcat(*parts[name]) for name, _ in self.record_fields], scalars)
         return ca.Function("fleet_step", [z, w], [z_next, record], ["z", "w"], ["z_next", "record"])
 
+    #: Directory of the JIT compiler's temporaries (set by `simulate`).
+    jit_dir = None
+
     def _options(self):
         """Options of the SX parts: compiled one by one in "parts" mode only."""
-        return _jit_options() if self.jit == "parts" else {}
+        return _jit_options(self.jit_dir) if self.jit == "parts" else {}
 
     def chunk_runner(self, step, k, compiled=True):
         """`k` steps of `step`: ``(z, w (nw, k)) -> (z after k steps, records (nrec, k))``.
@@ -254,7 +262,7 @@ class FleetSimulator:
         zs, rec = acc(z, w)
         opts = {}
         if self.jit == "chunk" and compiled:
-            opts = _jit_options(linker_flags=self.libraries
+            opts = _jit_options(self.jit_dir, linker_flags=self.libraries
                                 + [f"-Wl,-rpath,{Path(p).parent}" for p in self.libraries])
         return ca.Function(f"fleet_chunk_{k}", [z, w], [zs[:, -1], rec], opts)
 
@@ -283,7 +291,7 @@ class FleetSimulator:
 
 def simulate(scenario, controllers=None, controller_label="casadi", duration=None, dt=None,
              integrator=None, save_every=None, chunk=2000, x0=None, progress=None, jit=None,
-             libraries=None):
+             libraries=None, notify=None):
     """Simulate `scenario` (SPEC section 10).
 
     Parameters
@@ -304,6 +312,9 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     jit, libraries :
         See `FleetSimulator`; ``jit=None`` compiles when there is a compiler and
         at least `JIT_MIN_STEPS` steps.
+    notify : callable, optional
+        ``notify(text)`` for stage messages and the up-front estimate of a
+        long run (e.g. to stderr).
 
     Returns
     -------
@@ -314,16 +325,45 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     DivergenceError
         NaN or a state beyond `SANITY`, or pitch at the singularity; its
         ``result`` holds the samples up to there.
+    auvsym.budget.BudgetError
+        The run would need more memory than the machine has (refused before
+        any work).
     """
+    say = notify or (lambda _: None)
     dt = float(dt if dt is not None else scenario.simulation.dt)
     duration = float(duration if duration is not None else scenario.simulation.duration)
-    steps = int(round(duration / dt))
-    if steps < 1:
-        raise AuvsymError(f"--duration {duration!r} is shorter than one control period dt = {dt!r}")
-    if jit is None:  # compiling costs ~2.5 s and saves ~40 us a step: worth it from ~60k steps
-        jit = steps >= JIT_MIN_STEPS and _compiler_available()
-    sim = FleetSimulator(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
+    steps_exact = duration / dt
+    if not steps_exact >= 0.5:
+        raise AuvsymError(f"duration {duration!r} s is shorter than one control period dt = {dt!r} s")
     save_every = save_every or max(1, int(round(0.01 / dt)))
+    if jit is None:  # compiling costs ~2.5 s and saves ~40 us a step: worth it from ~60k steps
+        jit = steps_exact >= JIT_MIN_STEPS and _compiler_available()
+    plan = estimate_simulation(scenario.n, steps_exact, save_every, bool(jit) and bool(libraries),
+                               key=f"duration {duration:g} s at dt {dt:g} s")
+    if plan.seconds > LONG_RUN_S:
+        say(f"long run ahead: {plan.describe()}")
+    steps = int(round(steps_exact))
+    say(f"building the closed-loop step of {scenario.n} agents")
+    with _private_dir("auvsym-jit-") as jit_dir:
+        sim = FleetSimulator(scenario, controllers, controller_label, dt, integrator, duration, jit,
+                             libraries)
+        sim.jit_dir = jit_dir
+        return _run(sim, scenario, steps, dt, save_every, chunk, x0, progress)
+
+
+@contextlib.contextmanager
+def _private_dir(prefix):
+    """A private temporary directory, removed on exit (also on an exception or
+    an interrupt raised as one: the CLI turns SIGTERM into one)."""
+    path = tempfile.mkdtemp(prefix=prefix)
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
+    """The chunk loop of `simulate`."""
     chunk = max(1, min(chunk, steps))
     step = sim.step_function()
     runners = {}
@@ -358,7 +398,8 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
         summary = _summary(sim, data, z, done if done else 0, wall, completed=False)
         summary["diverged"] = {"t": k_bad * dt, "agent": agent, "what": what}
         result = SimulationResult(scenario, data, summary, completed=False)
-        raise DivergenceError(f"simulation diverged at t = {k_bad * dt:.6g} s, agent {agent}: {what}", result)
+        who = f"agent {agent}" if agent else "the fleet"
+        raise DivergenceError(f"simulation diverged at t = {k_bad * dt:.6g} s, {who}: {what}", result)
     summary = _summary(sim, data, z, steps, wall, completed=True)
     return SimulationResult(scenario, data, summary, completed=True)
 
@@ -385,10 +426,11 @@ class _BufferedRunner:
         return self.z_out, self.rec.T
 
 
-def _jit_options(linker_flags=()):
-    # CasADi's shell compiler writes its sources into `directory` (default: the
-    # working directory, where an interrupted compile would leave them)
-    jo = {"flags": JIT_FLAGS, "verbose": False, "directory": tempfile.gettempdir() + os.sep}
+def _jit_options(directory, linker_flags=()):
+    # CasADi's shell compiler writes its sources and objects into `directory`
+    # (default: the working directory); `simulate` gives it a private one and
+    # removes it when the run ends, however it ends
+    jo = {"flags": JIT_FLAGS, "verbose": False, "directory": str(directory or tempfile.gettempdir()) + "/"}
     if linker_flags:
         jo["linker_flags"] = list(linker_flags)
     return {"jit": True, "compiler": "shell", "jit_options": jo}
@@ -422,17 +464,28 @@ def _first_bad(sim, rec):
 
 
 def _diagnose(sim, col):
+    """``(agent number from 1, what happened)`` of the first bad agent of a
+    record column (agent 0: no single agent; a fleet-level value)."""
     d = sim.unpack(col[:, None])
-    for i in range(sim.n):
-        if not (np.isfinite(d["eta"][0, i]).all() and np.isfinite(d["nu"][0, i]).all()):
-            return i + 1, "state is not finite"
-        if abs(d["eta"][0, i, 4]) >= PITCH_LIMIT:
-            return i + 1, f"pitch {d['eta'][0, i, 4]:.6g} rad reached the singularity of T(eta2)"
-        if np.linalg.norm(d["e1"][0, i]) > SANITY["e1"]:
-            return i + 1, f"|e1| = {np.linalg.norm(d['e1'][0, i]):.3g} m > {SANITY['e1']:g} m"
-        if np.linalg.norm(d["nu"][0, i]) > SANITY["nu"]:
-            return i + 1, f"|nu| = {np.linalg.norm(d['nu'][0, i]):.3g} > {SANITY['nu']:g}"
-    return 0, "non-finite output"
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(sim.n):
+            if not (np.isfinite(d["eta"][0, i]).all() and np.isfinite(d["nu"][0, i]).all()):
+                return i + 1, "its pose or velocity is no longer a finite number"
+            if abs(d["eta"][0, i, 4]) >= PITCH_LIMIT:
+                return i + 1, (f"its pitch reached {d['eta'][0, i, 4]:.6g} rad, the Euler-angle singularity "
+                               f"|theta| >= pi/2 - 1e-3 where T(eta2) of eq. (2) is not invertible")
+            e1 = np.linalg.norm(d["e1"][0, i])
+            if e1 > SANITY["e1"]:
+                return i + 1, (f"its position error |e1| = {e1:.3g} m exceeds the divergence limit of "
+                               f"{SANITY['e1']:g} m")
+            nu = np.linalg.norm(d["nu"][0, i])
+            if nu > SANITY["nu"]:
+                return i + 1, (f"its body velocity |nu| = {nu:.3g} exceeds the divergence limit of "
+                               f"{SANITY['nu']:g} (m/s and rad/s)")
+            tau = d["tau"][0, i]
+            if not np.isfinite(tau).all():
+                return i + 1, "its controller's force tau is no longer a finite number"
+    return 0, "a recorded fleet quantity (a Lyapunov function or an error metric) is no longer finite"
 
 
 def _summary(sim, data, z, steps, wall, completed):
@@ -468,19 +521,21 @@ def _levels_used(scenario, tau_peak):
 def write_outputs(result, out_dir):
     """Write ``trajectory.npz``, ``trajectory.csv`` and ``summary.json``.
 
-    Each file is written under a temporary name and renamed into place,
-    ``summary.json`` last; a run that fails before leaves no summary.
+    Each file is written atomically (`auvsym.files.atomic_write`), and
+    ``summary.json`` last, holding the SHA-256 of the files it vouches for
+    (``"files"``): a run that fails leaves no summary, and a summary next to
+    files of another run is detected by `check_outputs`. The caller holds the
+    directory's lock (`auvsym.files.output_dir`).
+
+    Raises
+    ------
+    auvsym.errors.AuvsymRuntimeError
+        Writing failed (disk full, read-only directory); no summary is left.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    old = out / "summary.json"
-    if old.exists():
-        old.unlink()  # the previous run's summary must not describe new files
+    (out / "summary.json").unlink(missing_ok=True)  # it must never describe the new files
     data = result.data
-    tmp = out / ".trajectory.npz.tmp"
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **data)
-    os.replace(tmp, out / "trajectory.npz")
+    atomic_write(out / "trajectory.npz", lambda f: np.savez_compressed(f, **data))
     cols, blocks = ["t"], [data["t"][:, None]]
     for name in [k for k in data if k != "t"]:
         arr = data[name]
@@ -490,10 +545,35 @@ def write_outputs(result, out_dir):
         else:
             cols += [f"{name}_{i + 1}_{c}" for i in range(arr.shape[1]) for c in range(arr.shape[2])]
             blocks.append(arr.reshape(arr.shape[0], -1))
-    tmp = out / ".trajectory.csv.tmp"
-    np.savetxt(tmp, np.hstack(blocks), delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
-    os.replace(tmp, out / "trajectory.csv")
-    tmp = out / ".summary.json.tmp"
-    tmp.write_text(json.dumps(result.summary, indent=2, allow_nan=True) + "\n")
-    os.replace(tmp, out / "summary.json")
+    atomic_write(out / "trajectory.csv",
+                 lambda f: np.savetxt(f, np.hstack(blocks), delimiter=",", header=",".join(cols),
+                                      comments="", fmt="%.10g"))
+    result.summary["files"] = {name: sha256_file(out / name) for name in OUTPUT_FILES}
+    atomic_write(out / "summary.json", json_text(result.summary))
     return out
+
+
+def check_outputs(out_dir):
+    """Check that a run directory's files are the ones its summary vouches for.
+
+    Returns
+    -------
+    list of str
+        Problems found (empty: ``summary.json`` exists, says the run
+        completed, and every file it lists has the recorded SHA-256).
+    """
+    out = Path(out_dir)
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        return [f"{out / 'summary.json'}: unreadable ({exc})"]
+    problems = [] if summary.get("completed") else ["summary.json: the run did not complete"]
+    files = summary.get("files") or {}
+    for name in OUTPUT_FILES:
+        if name not in files:
+            problems.append(f"summary.json records no digest of {name}")
+        elif not (out / name).is_file():
+            problems.append(f"{name}: missing")
+        elif sha256_file(out / name) != files[name]:
+            problems.append(f"{name}: not the file this summary describes (SHA-256 differs)")
+    return problems

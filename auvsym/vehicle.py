@@ -16,14 +16,17 @@ Vehicles are TOML data files; ``remus100`` is built in.
 
 import dataclasses
 import functools
-import tomllib
+import hashlib
+import json
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from .errors import VehicleError
+from .files import read_input
 from .kinematics import J, rotation, skew
+from .validation import TableReader
 
 __all__ = ["Vehicle", "VehicleLimits", "load_vehicle", "builtin_vehicles",
            "coriolis_from_mass"]
@@ -46,10 +49,13 @@ class Vehicle:
     """Parameters of one AUV (SI units, body frame).
 
     Use `load_vehicle` to build one from a TOML file or a built-in name.
+    A vehicle's identity is its numbers (`digest`): two vehicles with the
+    same numbers compare equal whatever their names, and two with the same
+    name but other numbers do not.
     """
 
-    name: str
-    description: str
+    name: str = dataclasses.field(compare=False)
+    description: str = dataclasses.field(compare=False)
     mass: float  #: kg
     inertia: tuple  #: kg m^2, (Ix, Iy, Iz) about the CG
     r_g: tuple  #: m, centre of gravity
@@ -60,7 +66,21 @@ class Vehicle:
     linear_damping: tuple  #: diag of D_L
     quadratic_damping: tuple  #: d_Q, ``D = D_L + diag(d_Q |nu|)``
     limits: VehicleLimits | None = None
-    source: str = "<memory>"
+    source: str = dataclasses.field(default="<memory>", compare=False)
+
+    @functools.cached_property
+    def digest(self):
+        """SHA-256 of the vehicle's numbers (canonical JSON): its identity in
+        caches, verification and reports."""
+        numbers = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.compare}
+        numbers["limits"] = dataclasses.asdict(self.limits) if self.limits else None
+        blob = json.dumps(numbers, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    @property
+    def label(self):
+        """``name`` and the first 12 hex digits of `digest`, as shown to users."""
+        return f"{self.name} ({self.digest[:12]})"
 
     # ----- constant matrices (NumPy) -------------------------------------
     @functools.cached_property
@@ -123,11 +143,11 @@ class Vehicle:
         """
         eta, nu, f = ca.SX.sym("eta", 6), ca.SX.sym("nu", 6), ca.SX.sym("force", 6)
         return {
-            "C": ca.Function(f"{self.name}_C", [nu], [self.C(nu)], ["nu"], ["C"]),
-            "D": ca.Function(f"{self.name}_D", [nu], [self.D(nu)], ["nu"], ["D"]),
-            "g": ca.Function(f"{self.name}_g", [eta], [self.g(eta)], ["eta"], ["g"]),
+            "C": ca.Function("vehicle_C", [nu], [self.C(nu)], ["nu"], ["C"]),
+            "D": ca.Function("vehicle_D", [nu], [self.D(nu)], ["nu"], ["D"]),
+            "g": ca.Function("vehicle_g", [eta], [self.g(eta)], ["eta"], ["g"]),
             "dynamics": ca.Function(
-                f"{self.name}_dynamics", [eta, nu, f],
+                "vehicle_dynamics", [eta, nu, f],
                 [ca.mtimes(J(eta), nu), self.nu_dot(eta, nu, f)],
                 ["eta", "nu", "force"], ["eta_dot", "nu_dot"]),
         }
@@ -175,9 +195,21 @@ def builtin_vehicles():
     return sorted(p.stem for p in _DATA.glob("*.toml"))
 
 
-@functools.lru_cache(maxsize=None)
+def resolve_vehicle(name_or_path, base_dir=None):
+    """The file a vehicle reference names: ``(path, src)``, where `src` is
+    how messages name it. A built-in name wins over a file of that name."""
+    text = str(name_or_path)
+    builtin = _DATA / f"{text}.toml"
+    if "/" not in text and not text.endswith(".toml") and builtin.is_file():
+        return builtin, f"<built-in vehicle {text}>"
+    path = Path(text)
+    if base_dir is not None and not path.is_absolute():
+        path = Path(base_dir) / path
+    return path, str(path)
+
+
 def load_vehicle(name_or_path, base_dir=None):
-    """Load a vehicle from a built-in name or a TOML file.
+    """Load a vehicle from a built-in name or a TOML file (untrusted input).
 
     Parameters
     ----------
@@ -192,80 +224,28 @@ def load_vehicle(name_or_path, base_dir=None):
         Unknown name, unreadable file, missing/unknown key, bad value, or an
         inertia matrix that is not symmetric positive definite.
     """
-    builtin = _DATA / f"{name_or_path}.toml"
-    if builtin.is_file() and "/" not in name_or_path:
-        path = builtin
-    else:
-        path = Path(name_or_path)
-        if base_dir is not None and not path.is_absolute():
-            path = Path(base_dir) / path
-        if not path.is_file():
-            raise VehicleError(
-                str(path), "vehicle", name_or_path,
-                f"no such built-in vehicle or file (built-in: {', '.join(builtin_vehicles())})")
-    src = str(path) if path.parent != _DATA else f"<built-in vehicle {path.stem}>"
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise VehicleError(src, "<file>", str(path), f"cannot read TOML: {exc}") from None
-    allowed = set(_VECTORS) | set(_SCALARS) | {"name", "description", "limits"}
-    for key in data:
-        if key not in allowed:
-            raise VehicleError(src, key, data[key], "unknown key")
-    kw = {"name": _string(src, data, "name", path.stem),
-          "description": _string(src, data, "description", "")}
+    path, src = resolve_vehicle(name_or_path, base_dir)
+    if not path.exists() and not path.is_symlink():
+        raise VehicleError(src, "vehicle", str(name_or_path),
+                           f"no such built-in vehicle or file (built-in: {', '.join(builtin_vehicles())})")
+    r = TableReader(src, read_input(path, src, VehicleError), VehicleError)
+    pos = dict(check=lambda x: x > 0, reason="must be positive")
+    kw = {"name": r.name("name", path.stem), "description": r.string("description", "")}
     for key in _SCALARS:
-        kw[key] = _number(src, key, _required(src, data, key), positive=True)
+        kw[key] = r.number(key, **pos)
     for key, n in _VECTORS.items():
-        kw[key] = _vector(src, key, _required(src, data, key), n,
-                          nonneg=key not in ("r_g", "r_b"))
+        kw[key] = r.vector(key, n, nonneg=key not in ("r_g", "r_b"))
     if any(v <= 0 for v in kw["inertia"]):
-        raise VehicleError(src, "inertia", list(kw["inertia"]), "moments of inertia must be positive")
-    if "limits" in data:
-        kw["limits"] = _limits(src, data["limits"])
+        raise r.error("inertia", list(kw["inertia"]), "moments of inertia must be positive")
+    if r.has("limits"):
+        lt = r.table("limits")
+        kw["limits"] = VehicleLimits(force=lt.vector("force", 3, nonneg=True),
+                                     moment=lt.vector("moment", 3, nonneg=True),
+                                     speed=lt.number("speed", **pos))
+        lt.finish()
+    r.finish()
     vehicle = Vehicle(source=src, **kw)
     M = vehicle.M
     if not np.allclose(M, M.T) or np.linalg.eigvalsh(M).min() <= 0:
         raise VehicleError(src, "mass", kw["mass"], "M = M_RB + M_A is not symmetric positive definite")
     return vehicle
-
-
-def _required(src, data, key):
-    if key not in data:
-        raise VehicleError(src, key, None, "missing required key")
-    return data[key]
-
-
-def _string(src, data, key, default):
-    value = data.get(key, default)
-    if not isinstance(value, str):
-        raise VehicleError(src, key, value, "must be a string")
-    return value
-
-
-def _number(src, key, value, positive=False, nonneg=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise VehicleError(src, key, value, "must be a finite number")
-    if positive and value <= 0:
-        raise VehicleError(src, key, value, "must be positive")
-    if nonneg and value < 0:
-        raise VehicleError(src, key, value, "must be non-negative")
-    return float(value)
-
-
-def _vector(src, key, value, n, nonneg=False):
-    if not isinstance(value, list) or len(value) != n:
-        raise VehicleError(src, key, value, f"must be a list of {n} numbers")
-    return tuple(_number(src, f"{key}[{i}]", v, nonneg=nonneg) for i, v in enumerate(value))
-
-
-def _limits(src, table):
-    if not isinstance(table, dict):
-        raise VehicleError(src, "limits", table, "must be a table")
-    for key in table:
-        if key not in ("force", "moment", "speed"):
-            raise VehicleError(src, f"limits.{key}", table[key], "unknown key")
-    return VehicleLimits(
-        force=_vector(src, "limits.force", _required(src, table, "force"), 3, nonneg=True),
-        moment=_vector(src, "limits.moment", _required(src, table, "moment"), 3, nonneg=True),
-        speed=_number(src, "limits.speed", _required(src, table, "speed"), positive=True))

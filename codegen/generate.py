@@ -18,7 +18,9 @@ import auvsym
 from auvsym.control_law import (DELTA_MAX, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
                                  operation_count)
 from auvsym.errors import AuvsymError, AuvsymRuntimeError
+from auvsym.files import atomic_write, output_dir
 from auvsym.kinematics import PITCH_LIMIT
+from auvsym.validation import c_comment_text, check_name
 
 __all__ = ["CodegenError", "CompilerError", "GeneratedController", "generate", "compile_shared",
            "find_compiler", "validate_prefix", "C_FLAGS", "GENERATED_C_FLAGS"]
@@ -88,14 +90,19 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
         raise CodegenError(f"--agent {agent + 1 if isinstance(agent, int) else agent}: scenario "
                            f"{scenario.name!r} has agents 1..{scenario.n}")
     validate_prefix(prefix)
+    gains = scenario.gains_vector()
+    if not np.isfinite(gains).all():
+        raise CodegenError(f"scenario {scenario.name!r}: gains {gains.tolist()} are not all finite")
+    for what, name in (("scenario", scenario.name), ("vehicle", scenario.agents[agent].model.name)):
+        reason = check_name(name)
+        if reason:  # a Scenario built in Python skips the file validation
+            raise CodegenError(f"{what} name {name!r}: {reason}")
     out = Path(out_dir) if out_dir is not None else Path("auvsym-out") / scenario.name / "codegen"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-", delete=True)
-        probe.close()
-    except OSError as exc:
-        raise CodegenError(f"--out {str(out)!r}: cannot write there ({exc.strerror or exc})") from None
+    with output_dir(out, "--out"):
+        return _generate(scenario, agent, out, prefix, gains)
 
+
+def _generate(scenario, agent, out, prefix, gains):
     vehicle = scenario.agents[agent].model
     f = controller_function(vehicle, name=prefix)
     operations = operation_count(f)
@@ -112,11 +119,14 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
         texts[f"{prefix}.c"] = (Path(tmp) / f"{prefix}.c").read_text()
         texts[f"{prefix}.h"] = (Path(tmp) / f"{prefix}.h").read_text()
 
+    # text from the scenario and vehicle files reaches the C only as validated
+    # names, escaped for a comment once more (defence in depth)
     subst = {
-        "PREFIX": prefix, "GUARD": prefix.upper(), "VEHICLE": vehicle.name, "SCENARIO": scenario.name,
+        "PREFIX": prefix, "GUARD": prefix.upper(), "VEHICLE": c_comment_text(vehicle.name),
+        "SCENARIO": c_comment_text(scenario.name),
         "AUVSYM_VERSION": auvsym.__version__, "PITCH_LIMIT": repr(float(PITCH_LIMIT)),
         "DELTA_MAX": repr(float(DELTA_MAX)),
-        "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in scenario.gains_vector()),
+        "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in gains),
         "STACK_BYTES": str(8 * _stack_doubles(texts[f"{prefix}.c"]) + 8 * (f.sz_w() + 1)),
         "OPERATIONS": str(operations), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
     }
@@ -128,7 +138,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
     texts["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     files = {}
     for name, text in texts.items():  # manifest.json is last: dicts keep insertion order
-        files[name] = _write_atomic(out / name, text)
+        files[name] = atomic_write(out / name, text)
     roles = {"c": f"{prefix}.c", "h": f"{prefix}.h", "api_c": f"{prefix}_api.c",
              "api_h": f"{prefix}_api.h", "testbench": f"{prefix}_testbench.c", "makefile": "Makefile",
              "manifest": "manifest.json"}
@@ -150,13 +160,6 @@ def _stack_doubles(c_text):
     return len(set(re.findall(r"\ba(\d+)\b", c_text)))
 
 
-def _write_atomic(path, text):
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
-
-
 def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
     def io(table):
         return [{"name": n, "size": s, "unit": u, "meaning": m} for n, s, u, m in table]
@@ -171,7 +174,8 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
                      "offset": list(scenario.agents[agent].offset),
                      "gains": dict(zip(["k_e1", "k_e2", "k_ev", "epsilon", "delta", "tau_min"],
                                        [float(g) for g in scenario.gains_vector()]))},
-        "vehicle": {"name": vehicle.name, "mass": vehicle.mass, "M_diag": np.diag(vehicle.M).tolist()},
+        "vehicle": {"name": vehicle.name, "digest": vehicle.digest, "mass": vehicle.mass,
+                    "M_diag": np.diag(vehicle.M).tolist()},
         "casadi_version": ca.__version__, "auvsym_version": auvsym.__version__,
         "instructions": operations, "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
                                                           "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w())},
@@ -214,15 +218,15 @@ def compile_shared(gen, check=True):
     """
     cc = find_compiler()
     so = gen.out_dir / f"{gen.prefix}.so"
-    tmp = so.with_name(f".{so.name}.tmp")
     objs = []
     with tempfile.TemporaryDirectory() as build:
         for src, flags in ((gen.files["c"], GENERATED_C_FLAGS), (gen.files["api_c"], C_FLAGS)):
             obj = Path(build) / (src.stem + ".o")
             _run([cc, *flags, "-fPIC", "-c", str(src), "-o", str(obj)])
             objs.append(str(obj))
-        _run([cc, "-shared", *objs, "-o", str(tmp), "-lm"])
-    os.replace(tmp, so)
+        linked = Path(build) / so.name
+        _run([cc, "-shared", *objs, "-o", str(linked), "-lm"])
+        atomic_write(so, linked.read_bytes())  # a unique temporary next to `so`, then renamed
     if check:
         ext = ca.external(gen.prefix, str(so))
         rng = np.random.default_rng(0)

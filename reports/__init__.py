@@ -6,8 +6,8 @@
 parallel processes.
 """
 
-from .report import MARKER, PAPER_CLAIMS, build_report, check_out_dir
+from .report import MARKER, PAPER_CLAIMS, build_report, check_out_dir, prepare_out_dir
 from .sweeps import convergence_time, delta_sweep, sigma_sweep
 
-__all__ = ["MARKER", "PAPER_CLAIMS", "build_report", "check_out_dir", "convergence_time",
+__all__ = ["MARKER", "PAPER_CLAIMS", "build_report", "check_out_dir", "prepare_out_dir", "convergence_time",
            "delta_sweep", "sigma_sweep"]

@@ -8,6 +8,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from auvsym.files import atomic_write  # noqa: E402
+
 __all__ = ["graph_figure", "paths_figure", "coordination_figure", "position_error_figure",
            "attitude_error_figure", "lyapunov_figure", "force_figure", "sigma_sweep_figure",
            "delta_sweep_figure"]
@@ -17,8 +19,10 @@ COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
 def _save(fig, path, rect=None):
     fig.tight_layout(rect=rect)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def graph_figure(scenario, path):

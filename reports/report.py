@@ -9,7 +9,6 @@ temporary name, so a run that fails leaves no page that looks complete.
 
 import datetime
 import json
-import os
 import platform
 from pathlib import Path
 
@@ -17,12 +16,13 @@ import casadi as ca
 import numpy as np
 
 import auvsym
+from auvsym.files import LOCK_NAME, atomic_write, json_text
 
 from . import figures
 from .html import render
 from .sweeps import BAND
 
-__all__ = ["build_report", "MARKER", "check_out_dir", "PAPER_CLAIMS"]
+__all__ = ["build_report", "MARKER", "check_out_dir", "prepare_out_dir", "PAPER_CLAIMS"]
 
 #: File that marks a directory as an auvsym report directory.
 MARKER = ".auvsym-report"
@@ -33,24 +33,25 @@ _CHANNELS = ["X (surge force)", "Y (sway force)", "Z (heave force)", "K (roll mo
 
 
 def check_out_dir(out):
-    """Refuse an existing directory that is not a report directory.
-
-    Returns True if `out` may be used. Creates it and its marker otherwise.
-    """
+    """Whether `out` may hold a report: it does not exist, or it is a report
+    directory, or the default ``auvsym-out/<scenario>/`` holding only what
+    ``auvsym simulate`` / ``codegen`` put there. Creates nothing."""
     out = Path(out)
-    if out.exists():
-        # a report directory, or the default auvsym-out/<scenario>/ holding only
-        # what auvsym simulate / codegen put there
-        if not out.is_dir():
-            return False
-        entries = {p.name for p in out.iterdir()}
-        if MARKER not in entries and not entries <= {"simulation", "codegen"}:
-            return False
-    out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text("auvsym report directory\n")
+    if not out.exists():
+        return True
+    if not out.is_dir():
+        return False
+    entries = {p.name for p in out.iterdir()}
+    return MARKER in entries or entries <= {"simulation", "codegen", LOCK_NAME}
+
+
+def prepare_out_dir(out):
+    """Mark `out` as a report directory and remove the previous page and
+    data (the caller holds its lock, `auvsym.files.output_dir`)."""
+    out = Path(out)
+    atomic_write(out / MARKER, "auvsym report directory\n")
     for name in ("index.html", "report.json"):
         (out / name).unlink(missing_ok=True)
-    return True
 
 
 def _edge_norm(scenario, e1):
@@ -214,30 +215,9 @@ def build_report(scenario, ledger_json, theorem, sim, sweeps, out_dir, progress=
                   "scenario_digest": scenario.digest, "seed": led["seed"], "samples": led["samples"],
                   "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")},
     }
-    text = json.dumps(_clean(report), indent=1, allow_nan=False)
+    text = json_text(report, indent=1)
     report = json.loads(text)
-    _write(out / "report.json", text + "\n")
+    atomic_write(out / "report.json", text)
     say("index.html")
-    _write(out / "index.html", render(report, paths))
+    atomic_write(out / "index.html", render(report, paths))
     return out / "index.html"
-
-
-def _clean(obj):
-    """JSON-safe copy: non-finite floats become None, tuples and arrays lists."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
-
-
-def _write(path, text):
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)

@@ -15,6 +15,7 @@ import pytest
 from auvsym.cli import main
 from auvsym.control_law import INPUTS, SOLVE_ITERATIONS, controller_function
 from codegen import compile_shared, generate
+from auvsym.files import LOCK_NAME
 
 CC = shutil.which("cc") or shutil.which("gcc")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")
@@ -137,8 +138,9 @@ def test_api_status_codes(built, tmp_path, edit, status):
 
 def test_generation_is_deterministic(paper, tmp_path):
     a, b = generate(paper, out_dir=tmp_path / "a"), generate(paper, out_dir=tmp_path / "b")
-    names = sorted(p.name for p in a.out_dir.iterdir())
-    assert names == sorted(p.name for p in b.out_dir.iterdir())
+    # the directory's lock file holds the writer's pid: not generated content
+    names = sorted(p.name for p in a.out_dir.iterdir() if p.name != LOCK_NAME)
+    assert names == sorted(p.name for p in b.out_dir.iterdir() if p.name != LOCK_NAME)
     match, mismatch, errors = filecmp.cmpfiles(a.out_dir, b.out_dir, names, shallow=False)
     assert not mismatch and not errors and len(match) == 7
 

@@ -36,9 +36,11 @@ def report_run(short_paper, tmp_path_factory):
     return code, out
 
 
-def test_report_exits_0_and_writes_everything(report_run):
+def test_report_exit_code_follows_verify_and_writes_everything(report_run, short_paper, capsys):
     code, out = report_run
-    assert code == 0
+    # SPEC section 12: report exits as verify does; paper's sigma = 0.8 > sigma_max = 0.5
+    assert code == main(["verify", short_paper, "--samples", "500"]) == 1
+    assert json.loads((out / "report.json").read_text())["verify"]["exit_code"] == 1
     assert (out / "index.html").exists() and (out / "report.json").exists()
     assert (out / "simulation" / "summary.json").exists()
     assert len(list(out.glob("fig*.png"))) == 9

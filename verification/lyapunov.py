@@ -147,7 +147,8 @@ class FleetLyapunov:
         size = samples["t"].size
         f = self.function.map(size, "thread", 2)
         out = f(samples["e1"].T, samples["e2"].T, samples["e_v"].T, samples["t"].reshape(1, -1))
-        return {k: np.array(v).T.squeeze() if k != "x" else np.array(v).T for k, v in zip(_OUT, out)}
+        # one row per sample; a scalar output is a vector (size,), even for size = 1
+        return {k: np.array(v).T if k == "x" else np.array(v).T[:, 0] for k, v in zip(_OUT, out)}
 
 
 def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail, extra=None):

@@ -21,10 +21,9 @@ def velocity_samples(rng, size):
 
 
 def _vehicles(scenario):
-    seen = {}
-    for a in scenario.agents:
-        seen.setdefault(a.model.name, a.model)
-    return list(seen.values())
+    """The fleet's distinct vehicles by content (never by name: two files with
+    one name and other numbers are two vehicles)."""
+    return [v for v, _ in scenario.vehicles.values()]
 
 
 def check_P1(scenario):
@@ -34,7 +33,7 @@ def check_P1(scenario):
         asym = float(np.abs(v.M - v.M.T).max())
         lam = float(np.linalg.eigvalsh(v.M).min())
         if asym > 0 or lam <= 0:
-            bad = {"vehicle": v.name, "asymmetry": asym, "lambda_min": lam}
+            bad = {"vehicle": v.label, "asymmetry": asym, "lambda_min": lam}
         worst = min(worst, lam if asym == 0 else -asym)
     return CheckResult(
         "P1", "P1: the inertia matrix M is symmetric positive definite (section 2.1)",
@@ -58,7 +57,7 @@ def check_P2_printed(scenario, rng, samples):
     return CheckResult(
         "P2-printed", "P2 as printed: x^T (M - 2C(nu)) x = 0 for any nonzero x (section 2.1)",
         "printed", "sampled", not viol.any(), samples, int(viol.sum()), float(-np.abs(value[k])),
-        {"vehicle": v.name, "x": x[k], "nu": nu[k], "xT(M-2C)x": float(value[k])},
+        {"vehicle": v.label, "x": x[k], "nu": nu[k], "xT(M-2C)x": float(value[k])},
         f"x^T (M - 2C) x = x^T M x > 0 since C is skew: e.g. {value[k]:.6g} at the counterexample; "
         f"the intended property is M_dot - 2C skew (P2)")
 
@@ -79,7 +78,7 @@ def check_P2(scenario, rng, samples, C=None):
         f = C(v) if C is not None else v.functions["C"]
         ins, outs = to_sympy(f)
         sym_zero = sp.simplify(outs[0] + outs[0].T) == sp.zeros(6, 6)
-        notes.append(f"{v.name}: C + C^T {'== 0 identically (SymPy)' if sym_zero else 'is NOT identically 0'}")
+        notes.append(f"{v.label}: C + C^T {'== 0 identically (SymPy)' if sym_zero else 'is NOT identically 0'}")
         Cs = np.array(f.map(samples)(nu.T)).reshape(6, samples, 6).transpose(1, 0, 2)
         S = np.abs(Cs + Cs.transpose(0, 2, 1)).max(axis=(1, 2))
         scale = np.abs(Cs).max(axis=(1, 2)) + 1e-300
@@ -87,7 +86,7 @@ def check_P2(scenario, rng, samples, C=None):
         viol += int(bad.sum()) + (0 if sym_zero else 1)
         k = int(np.argmax(S / scale))
         if -S[k] < worst or cex is None:
-            worst, cex = float(-S[k]), {"vehicle": v.name, "nu": nu[k], "max|C+C^T|": float(S[k])}
+            worst, cex = float(-S[k]), {"vehicle": v.label, "nu": nu[k], "max|C+C^T|": float(S[k])}
     return CheckResult(
         "P2", "P2 (corrected): M_dot - 2C(nu) skew; with constant M, C(nu) + C(nu)^T = 0 (section 2.1)",
         "corrected", "symbolic", viol == 0, samples, viol, worst, None if viol == 0 else cex,
@@ -112,7 +111,7 @@ def check_P3(scenario, rng, samples, D=None):
         viol += int((lam <= 0).sum())
         k = int(np.argmin(lam))
         if lam[k] < worst:
-            worst, cex = float(lam[k]), {"vehicle": v.name, "nu": nu[k], "lambda_min": float(lam[k])}
+            worst, cex = float(lam[k]), {"vehicle": v.label, "nu": nu[k], "lambda_min": float(lam[k])}
     return CheckResult(
         "P3", "P3: the damping matrix D(nu) is positive definite, D + D^T > 0 (section 2.1)",
         "paper", "sampled", viol == 0, samples, viol, worst, None if viol == 0 else cex,

@@ -67,7 +67,7 @@ def log_quantizer_probe(rng, sigma, u0, size, upto=None):
     k = size // 3
     parts = [_edge_mix(rng, edges, k),
              rng.uniform(0, u0 / (1 + sigma), k),
-             log_uniform(rng, 1e-4 * u0, upto, size - 2 * k)]
+             log_uniform(rng, 1e-4 * min(u0, upto), upto, size - 2 * k)]
     return rng.choice([-1.0, 1.0], size) * rng.permutation(np.concatenate(parts))
 
 

@@ -1,0 +1,247 @@
+"""Files in and out: the one home of reading untrusted files, atomic writes,
+output directories and JSON encoding.
+
+* `read_input` reads a scenario or vehicle file: a regular file only (a
+  directory, FIFO, device or symlink loop is named as such, never opened for
+  reading in a way that could block), at most `INPUT_MAX_BYTES`, strict UTF-8,
+  parsed as TOML with nesting errors reported, not raised as tracebacks.
+* `atomic_write` writes under a unique temporary name in the target's
+  directory and renames it into place: a reader never sees half a file, two
+  writers never share a temporary, and a failed write leaves no temporary.
+* `output_dir` checks that a directory can be used for results and holds an
+  exclusive lock on it for the duration of a run (`fcntl.flock` on
+  ``.auvsym.lock``, which names the holder's pid); the kernel releases the
+  lock when the holder dies, so a crashed run never blocks the next one.
+"""
+
+import contextlib
+import errno
+import fcntl
+import hashlib
+import json
+import math
+import os
+import stat
+import tempfile
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .errors import AuvsymRuntimeError, OutputError
+
+__all__ = ["INPUT_MAX_BYTES", "LOCK_NAME", "read_input", "atomic_write", "output_dir",
+           "sha256_file", "json_text", "plain"]
+
+#: Largest scenario or vehicle file read, in bytes.
+INPUT_MAX_BYTES = 4 * 1024 * 1024
+#: The lock file of an output directory.
+LOCK_NAME = ".auvsym.lock"
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+def _kind(mode):
+    for test, what in _KINDS:
+        if test(mode):
+            return what
+    return "not a regular file"
+
+
+def read_input(path, src, error_cls):
+    """Read and parse an untrusted TOML file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    src : str
+        How the file is named in messages.
+    error_cls : type
+        ``error_cls(source, key, value, reason)`` is raised on any problem,
+        with key ``"<file>"``.
+
+    Returns
+    -------
+    dict
+    """
+    def fail(reason):
+        return error_cls(src, "<file>", str(path), reason)
+
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise fail(_open_reason(exc)) from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise fail(f"is {_kind(info.st_mode)}, not a regular file")
+        if info.st_size > INPUT_MAX_BYTES:
+            raise fail(f"is {info.st_size} bytes; a scenario or vehicle file may have at most "
+                       f"{INPUT_MAX_BYTES} bytes")
+        with os.fdopen(os.dup(fd), "rb") as f:
+            raw = f.read(INPUT_MAX_BYTES + 1)
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+    if len(raw) > INPUT_MAX_BYTES:
+        raise fail(f"has more than {INPUT_MAX_BYTES} bytes")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise fail(f"is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise fail(f"invalid TOML: {exc}") from None
+    except RecursionError:
+        raise fail("invalid TOML: nested too deeply") from None
+
+
+def _open_reason(exc):
+    if exc.errno == errno.ENOENT:
+        return "no such file"
+    if exc.errno == errno.ELOOP:
+        return "is a symbolic link loop"
+    if exc.errno == errno.EACCES:
+        return "permission denied"
+    if exc.errno == errno.ENOTDIR:
+        return "a component of the path is not a directory"
+    if exc.errno == errno.ENAMETOOLONG:
+        return "the path is too long"
+    return f"cannot open: {exc.strerror or exc}"
+
+
+def atomic_write(path, content):
+    """Write `content` to `path` atomically.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    content : str, bytes or callable
+        Text (UTF-8), bytes, or ``content(file)`` writing to a binary file.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    auvsym.errors.AuvsymRuntimeError
+        If writing fails (disk full, directory read-only, file too large);
+        the temporary file is removed and `path` is left as it was.
+    """
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            if callable(content):
+                content(f)
+            else:
+                f.write(content.encode() if isinstance(content, str) else content)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise
+    return path
+
+
+def sha256_file(path):
+    """SHA-256 of a file's bytes (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _check_dir(path, option):
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{option} {str(path)!r}: exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{option} {str(path)!r}: cannot write there ({exc.strerror or exc})") from None
+
+
+@contextlib.contextmanager
+def output_dir(path, option="--out"):
+    """Use `path` as an output directory, holding its lock.
+
+    Creates the directory, checks that it is writable and takes an exclusive
+    lock; a second run on the same directory is refused while the first
+    holds it.
+
+    Parameters
+    ----------
+    option : str
+        How the directory was given, for messages (``"--out"``).
+
+    Yields
+    ------
+    pathlib.Path
+
+    Raises
+    ------
+    auvsym.errors.OutputError
+        Not a directory, not writable, or locked by another run (the message
+        names the holder's pid).
+    """
+    path = Path(path)
+    _check_dir(path, option)
+    lock = path / LOCK_NAME
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+    except OSError as exc:
+        raise OutputError(f"{option} {str(path)!r}: cannot create the lock file ({exc.strerror})") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            raise OutputError(f"{option} {str(path)!r}: in use by another auvsym run (pid {holder}); "
+                              f"wait for it to finish or choose another output directory") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def plain(obj):
+    """`obj` as plain JSON data: NumPy scalars and arrays to Python numbers and
+    lists, tuples to lists, non-finite floats to None (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
+def json_text(obj, indent=2, sort_keys=False):
+    """Strict JSON text of `obj` (through `plain`), ending in a newline."""
+    return json.dumps(plain(obj), indent=indent, sort_keys=sort_keys, allow_nan=False) + "\n"
