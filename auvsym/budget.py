@@ -14,10 +14,12 @@ import os
 from .errors import AuvsymError
 
 __all__ = ["BudgetError", "Estimate", "estimate_simulation", "estimate_verification",
-           "available_memory", "LONG_RUN_S"]
+           "available_memory", "LONG_RUN_S", "MAX_STEPS"]
 
 #: A run estimated to take longer than this is announced on stderr.
 LONG_RUN_S = 60.0
+#: Most control steps of one simulation (about 46 days for 3 agents compiled).
+MAX_STEPS = 10 ** 12
 #: Bytes of one saved record value (float64) and copies of the saved records
 #: held at once (chunks, stacked array, unpacked arrays).
 _RECORD_COPIES = 3
@@ -111,6 +113,10 @@ def estimate_simulation(n, steps, save_every, compiled, key="simulation"):
     -------
     Estimate
     """
+    if steps > MAX_STEPS:
+        raise BudgetError(f"{key}: {steps:.4g} control steps; at most {MAX_STEPS:.0e} are supported "
+                          f"(about {_duration(_STEP_S_COMPILED * n * steps)} of stepping alone). Refused before "
+                          f"starting: shorten the run or lengthen the control period")
     pairs = n * (n - 1) / 2
     record = 9 + 45 * n
     saved = steps / max(1, save_every)

@@ -239,7 +239,8 @@ def run_simulation(scenario, out, duration=None, dt=None, integrator=None, contr
                    save_every=None, jit=None, label="simulating", compiled=None):
     """Simulate and write the outputs, holding the lock of `out`; shared by
     simulate and report."""
-    from .simulation import DivergenceError, simulate, write_outputs
+    from .simulation import DivergenceError, plan, simulate, write_outputs
+    plan(scenario, duration, dt, save_every, jit, compiled=controller == "c")  # refuse before any work
     with output_dir(out, "--out") as out:
         (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
         if controller == "c":

@@ -35,9 +35,10 @@ from .files import atomic_write, json_text, sha256_file
 from .kinematics import PITCH_LIMIT
 from .observers import ObserverNetwork
 from .quantizers import hysteresis_levels, hysteresis_step
+from .toolchain import compile_function, compiler_available
 
 __all__ = ["INTEGRATOR_OPTIONS", "FleetSimulator", "SimulationResult", "DivergenceError",
-           "simulate", "write_outputs", "check_outputs", "METRICS", "OUTPUT_FILES"]
+           "RunPlan", "plan", "simulate", "write_outputs", "check_outputs", "METRICS", "OUTPUT_FILES"]
 
 #: Options of each CasADi integrator plugin. ``rk`` and ``collocation`` take
 #: one step per control period (dt is small against every time constant the
@@ -48,10 +49,6 @@ INTEGRATOR_OPTIONS = {
     "cvodes": {"abstol": 1e-10, "reltol": 1e-10},
     "idas": {"abstol": 1e-10, "reltol": 1e-10},
 }
-#: Flags of the just-in-time compiled parts of the step. No FMA contraction and
-#: no fast-math: the compiled code then computes bit for bit what the CasADi VM
-#: computes (tested), so JIT changes the speed, not the trajectory.
-JIT_FLAGS = ["-O2", "-ffp-contract=off"]
 #: Below this many steps `simulate` does not compile (the compile would cost more than it saves).
 JIT_MIN_STEPS = 60_000
 #: Summary metrics (SPEC section 12), in the order of the accumulators.
@@ -110,7 +107,7 @@ class FleetSimulator:
                  integrator=None, duration=None, jit=None, libraries=None):
         self.scenario = scenario
         self.n = n = scenario.n
-        jit = _compiler_available() if jit is None else bool(jit)
+        jit = compiler_available() if jit is None else bool(jit)
         self.libraries = [str(Path(p).resolve()) for p in (libraries or [])]
         self.dt = float(dt if dt is not None else scenario.simulation.dt)
         self.duration = float(duration if duration is not None else scenario.simulation.duration)
@@ -167,9 +164,8 @@ class FleetSimulator:
             refs, obs_next = est, obs + dt * obs_dot
         else:
             refs, obs_next = [ref] * n, obs
-        pre = ca.Function("measure", [x, t, obs, wm],
-                          [ca.vertcat(*c), ca.vertcat(*c_rate), ca.vertcat(*refs), att, obs_next],
-                          self._options())
+        pre = self._compiled_part(ca.Function(
+            "measure", [x, t, obs, wm], [ca.vertcat(*c), ca.vertcat(*c_rate), ca.vertcat(*refs), att, obs_next]))
 
         # --- SX part after the controllers: quantizer, accumulators, records
         tau = ca.SX.sym("tau", 6 * n)
@@ -199,7 +195,8 @@ class FleetSimulator:
         ss = ca.if_else(in_ss, ca.fmax(acc[12 * n:], metrics), acc[12 * n:])
         post = ca.Function("actuate", [x, t, tau, e_v, q_prev, wf, acc],
                            [force, q, ca.vertcat(tau_peak, switches, ss), ca.vertcat(V1, V2, V3, metrics),
-                            ca.vertcat(*e1), ca.vertcat(*e2)], self._options())
+                            ca.vertcat(*e1), ca.vertcat(*e2)])
+        post = self._compiled_part(post)
 
         # --- the plant integrator. Fixed-step plugins are unrolled into one SX
         # step ("simplify"), identical to the plugin's own stepping and
@@ -213,7 +210,7 @@ class FleetSimulator:
                               0.0, dt, opts)
         if fixed:
             integ = integ.expand()
-            plant_fn = ca.Function("plant_step", [xs, fs], [integ(x0=xs, p=fs)["xf"]], self._options())
+            plant_fn = self._compiled_part(ca.Function("plant_step", [xs, fs], [integ(x0=xs, p=fs)["xf"]]))
             plant = lambda x0, p: {"xf": plant_fn(x0, p)}
         else:
             plant = integ
@@ -248,9 +245,14 @@ class FleetSimulator:
     #: Directory of the JIT compiler's temporaries (set by `simulate`).
     jit_dir = None
 
-    def _options(self):
-        """Options of the SX parts: compiled one by one in "parts" mode only."""
-        return _jit_options(self.jit_dir) if self.jit == "parts" else {}
+    def _compiled_part(self, f):
+        """An SX part of the step, compiled in "parts" mode only."""
+        return compile_function(f, self._jit_dir()) if self.jit == "parts" else f
+
+    def _jit_dir(self):
+        if self.jit_dir is None:
+            raise AuvsymError("FleetSimulator.jit_dir must name a directory for the compiled code")
+        return self.jit_dir
 
     def chunk_runner(self, step, k, compiled=True):
         """`k` steps of `step`: ``(z, w (nw, k)) -> (z after k steps, records (nrec, k))``.
@@ -260,11 +262,10 @@ class FleetSimulator:
         acc = step.mapaccum("fleet_chunk", k)
         z, w = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw, k)
         zs, rec = acc(z, w)
-        opts = {}
+        f = ca.Function(f"fleet_chunk_{k}", [z, w], [zs[:, -1], rec])
         if self.jit == "chunk" and compiled:
-            opts = _jit_options(self.jit_dir, linker_flags=self.libraries
-                                + [f"-Wl,-rpath,{Path(p).parent}" for p in self.libraries])
-        return ca.Function(f"fleet_chunk_{k}", [z, w], [zs[:, -1], rec], opts)
+            return compile_function(f, self._jit_dir(), self.libraries)
+        return f
 
     def initial_state(self, x0=None):
         """``z(0)``: the scenario's initial poses and velocities (or `x0`),
@@ -330,6 +331,51 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
         any work).
     """
     say = notify or (lambda _: None)
+    run = plan(scenario, duration, dt, save_every, jit, compiled=bool(libraries))
+    if run.estimate.seconds > LONG_RUN_S:
+        say(f"long run ahead: {run.estimate.describe()}")
+    steps, dt, duration, save_every, jit = run.steps, run.dt, run.duration, run.save_every, run.jit
+    say(f"building the closed-loop step of {scenario.n} agents")
+    with _private_dir("auvsym-jit-") as jit_dir:
+        sim = FleetSimulator(scenario, controllers, controller_label, dt, integrator, duration, jit,
+                             libraries)
+        sim.jit_dir = jit_dir
+        return _run(sim, scenario, steps, dt, save_every, chunk, x0, progress)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    """What `simulate` will do, decided before any work (see `plan`)."""
+
+    steps: int
+    dt: float  #: s
+    duration: float  #: s
+    save_every: int
+    jit: bool
+    estimate: object  #: auvsym.budget.Estimate
+
+
+def plan(scenario, duration=None, dt=None, save_every=None, jit=None, compiled=False):
+    """Resolve a run's settings and estimate its cost, refusing it up front if
+    it cannot fit in memory.
+
+    Parameters
+    ----------
+    compiled : bool
+        Whether the chunk loop will be compiled (controllers given as shared
+        libraries).
+
+    Returns
+    -------
+    RunPlan
+
+    Raises
+    ------
+    auvsym.errors.AuvsymError
+        Shorter than one control period.
+    auvsym.budget.BudgetError
+        More memory than the machine has.
+    """
     dt = float(dt if dt is not None else scenario.simulation.dt)
     duration = float(duration if duration is not None else scenario.simulation.duration)
     steps_exact = duration / dt
@@ -337,18 +383,10 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
         raise AuvsymError(f"duration {duration!r} s is shorter than one control period dt = {dt!r} s")
     save_every = save_every or max(1, int(round(0.01 / dt)))
     if jit is None:  # compiling costs ~2.5 s and saves ~40 us a step: worth it from ~60k steps
-        jit = steps_exact >= JIT_MIN_STEPS and _compiler_available()
-    plan = estimate_simulation(scenario.n, steps_exact, save_every, bool(jit) and bool(libraries),
-                               key=f"duration {duration:g} s at dt {dt:g} s")
-    if plan.seconds > LONG_RUN_S:
-        say(f"long run ahead: {plan.describe()}")
-    steps = int(round(steps_exact))
-    say(f"building the closed-loop step of {scenario.n} agents")
-    with _private_dir("auvsym-jit-") as jit_dir:
-        sim = FleetSimulator(scenario, controllers, controller_label, dt, integrator, duration, jit,
-                             libraries)
-        sim.jit_dir = jit_dir
-        return _run(sim, scenario, steps, dt, save_every, chunk, x0, progress)
+        jit = steps_exact >= JIT_MIN_STEPS and compiler_available()
+    estimate = estimate_simulation(scenario.n, steps_exact, save_every, bool(jit) and compiled,
+                                   key=f"duration {duration:g} s at dt {dt:g} s")
+    return RunPlan(int(round(steps_exact)), dt, duration, save_every, bool(jit), estimate)
 
 
 @contextlib.contextmanager
@@ -424,21 +462,6 @@ class _BufferedRunner:
         self.w[:] = w.T
         self.trigger()
         return self.z_out, self.rec.T
-
-
-def _jit_options(directory, linker_flags=()):
-    # CasADi's shell compiler writes its sources and objects into `directory`
-    # (default: the working directory); `simulate` gives it a private one and
-    # removes it when the run ends, however it ends
-    jo = {"flags": JIT_FLAGS, "verbose": False, "directory": str(directory or tempfile.gettempdir()) + "/"}
-    if linker_flags:
-        jo["linker_flags"] = list(linker_flags)
-    return {"jit": True, "compiler": "shell", "jit_options": jo}
-
-
-def _compiler_available():
-    import shutil
-    return any(shutil.which(c) for c in ("cc", "gcc", "clang"))
 
 
 def _noise(rng, scenario, sim, k):

@@ -6,8 +6,6 @@ import json
 import keyword
 import os
 import re
-import shutil
-import subprocess
 import tempfile
 from pathlib import Path
 
@@ -17,20 +15,16 @@ import numpy as np
 import auvsym
 from auvsym.control_law import (DELTA_MAX, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
                                  operation_count)
-from auvsym.errors import AuvsymError, AuvsymRuntimeError
+from auvsym.errors import AuvsymError
 from auvsym.files import atomic_write, output_dir
 from auvsym.kinematics import PITCH_LIMIT
+from auvsym.toolchain import C_FLAGS, GENERATED_C_FLAGS, CompilerError, find_compiler, run_compiler
 from auvsym.validation import c_comment_text, check_name
 
 __all__ = ["CodegenError", "CompilerError", "GeneratedController", "generate", "compile_shared",
            "find_compiler", "validate_prefix", "C_FLAGS", "GENERATED_C_FLAGS"]
 
 _TEMPLATES = Path(__file__).parent / "templates"
-#: Flags of the hand-written C (API, test bench): strict, and no FMA
-#: contraction so the compiled code matches the CasADi VM bit for bit.
-C_FLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror"]
-#: Flags of the CasADi-generated C (its entry point ignores `mem`, `iw`, `w`).
-GENERATED_C_FLAGS = C_FLAGS + ["-Wno-unused-parameter"]
 _C_KEYWORDS = {"auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
                "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
                "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
@@ -39,10 +33,6 @@ _C_KEYWORDS = {"auto", "break", "case", "char", "const", "continue", "default", 
 
 class CodegenError(AuvsymError):
     """Bad codegen request (agent, prefix, output directory)."""
-
-
-class CompilerError(AuvsymRuntimeError):
-    """No C compiler, or compiling / loading the generated code failed."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,14 +98,9 @@ def _generate(scenario, agent, out, prefix, gains):
     operations = operation_count(f)
     texts = {}
     with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)  # CasADi writes into the working directory
-            cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
-            cg.add(f)
-            cg.generate()
-        finally:
-            os.chdir(cwd)
+        cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
+        cg.add(f)
+        cg.generate(tmp + os.sep)  # a directory prefix: the working directory is left alone
         texts[f"{prefix}.c"] = (Path(tmp) / f"{prefix}.c").read_text()
         texts[f"{prefix}.h"] = (Path(tmp) / f"{prefix}.h").read_text()
 
@@ -186,22 +171,6 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
     }
 
 
-def find_compiler():
-    """The C compiler: ``$CC`` if set, else the first of cc, gcc, clang on PATH.
-
-    Raises
-    ------
-    CompilerError
-        If none is found.
-    """
-    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
-    for name in candidates:
-        path = shutil.which(name)
-        if path:
-            return path
-    raise CompilerError(f"no C compiler found (looked for {', '.join(candidates)}; set CC)")
-
-
 def compile_shared(gen, check=True):
     """Build ``<prefix>.so`` from the generated C and the API with the system
     compiler (strict flags, warnings are errors) and check that
@@ -216,16 +185,15 @@ def compile_shared(gen, check=True):
     ------
     CompilerError
     """
-    cc = find_compiler()
     so = gen.out_dir / f"{gen.prefix}.so"
     objs = []
     with tempfile.TemporaryDirectory() as build:
         for src, flags in ((gen.files["c"], GENERATED_C_FLAGS), (gen.files["api_c"], C_FLAGS)):
             obj = Path(build) / (src.stem + ".o")
-            _run([cc, *flags, "-fPIC", "-c", str(src), "-o", str(obj)])
+            run_compiler([*flags, "-fPIC", "-c", str(src), "-o", str(obj)])
             objs.append(str(obj))
         linked = Path(build) / so.name
-        _run([cc, "-shared", *objs, "-o", str(linked), "-lm"])
+        run_compiler(["-shared", *objs, "-o", str(linked), "-lm"])
         atomic_write(so, linked.read_bytes())  # a unique temporary next to `so`, then renamed
     if check:
         ext = ca.external(gen.prefix, str(so))
@@ -238,12 +206,3 @@ def compile_shared(gen, check=True):
             if np.abs(np.array(a) - np.array(b)).max() > 1e-12 * (1 + np.abs(np.array(b)).max()):
                 raise CompilerError(f"{so}: casadi.external disagrees with the CasADi Function")
     return so
-
-
-def _run(cmd):
-    try:
-        res = subprocess.run(cmd, capture_output=True, text=True)
-    except OSError as exc:
-        raise CompilerError(f"cannot run {cmd[0]}: {exc}") from None
-    if res.returncode != 0:
-        raise CompilerError(f"{' '.join(cmd)} failed:\n{res.stderr.strip()}")

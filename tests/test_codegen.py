@@ -188,3 +188,35 @@ def test_codegen_without_compiler_exits_3(capsys, tmp_path, monkeypatch):
     assert main(["codegen", "paper", "--compile", "--out", str(tmp_path)]) == 3
     assert "no C compiler" in capsys.readouterr().err
     assert (tmp_path / "manifest.json").exists()  # the generated sources are kept
+
+
+GOOD_ROW = ",".join(["0.1"] * 39 + ["0.5", "1", "1000", "0.05", "0.2", "0.02"])
+MALFORMED = {
+    "a 46th value": GOOD_ROW + ",1",
+    "44 values": GOOD_ROW.rsplit(",", 1)[0],
+    "trailing text": GOOD_ROW + " x",
+    "an empty field": GOOD_ROW.replace(",0.1,", ",,", 1),
+    "a text field": GOOD_ROW.replace("0.1", "abc", 1),
+    "a semicolon": GOOD_ROW.replace(",", ";", 1),
+    "a line longer than the buffer": "0" * 9000 + GOOD_ROW,
+    "a NUL byte": GOOD_ROW[:10] + "\0" + GOOD_ROW[10:],
+}
+
+
+@pytest.mark.parametrize("what", MALFORMED)
+def test_testbench_rejects_a_malformed_row(built, tmp_path, what):
+    _, _, bench = built
+    inp = tmp_path / "in.csv"
+    inp.write_bytes(f"# header\n{GOOD_ROW}\n{MALFORMED[what]}\n{GOOD_ROW}\n".encode())
+    res = subprocess.run([str(bench), str(inp)], capture_output=True, text=True)
+    assert res.returncode == 2 and "line 3" in res.stderr, (res.returncode, res.stderr)
+
+
+@pytest.mark.parametrize("row", [GOOD_ROW, GOOD_ROW + "\r", " " + GOOD_ROW.replace(",", " , ") + "\t"])
+def test_testbench_accepts_well_formed_rows(built, tmp_path, row):
+    _, _, bench = built
+    inp = tmp_path / "in.csv"
+    inp.write_text(f"# header\n{row}\n{GOOD_ROW}")  # the last line without a newline
+    res = subprocess.run([str(bench), str(inp)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert [r.split(",")[0] for r in res.stdout.splitlines()[1:]] == ["0", "0"]

@@ -7,6 +7,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from auvsym.budget import LONG_RUN_S, estimate_verification
 from auvsym.closed_loop import FleetClosedLoop
 
 from . import control_claims, properties, quantizer_claims
@@ -142,9 +143,12 @@ def verify(scenario, samples=10_000, seed=0, tau_max=None, progress=None):
     -------
     Ledger
     """
+    estimate = estimate_verification(scenario.n, samples)  # refuses what cannot fit in memory
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     say = progress or (lambda _: None)
+    if estimate.seconds > LONG_RUN_S:
+        say(f"long run ahead: {estimate.describe()}")
     th = theorem1(scenario)
     checks = []
     say("P1-P3")

@@ -2,9 +2,12 @@
  *
  * Reads rows of 45 comma-separated inputs (eta[6], nu[6], consensus[3],
  * consensus_rate[3], ref[9], att_ref[9], offset[3], gains[6]) from a CSV file
- * (or stdin with "-"); lines starting with '#' or a letter are headers and
- * skipped. Writes one row per input: status, tau[6], e_v[6], alpha[6], with
- * 17 significant digits (exact round trip of doubles).
+ * (or stdin with "-"); lines starting with '#' are comments, blank lines are
+ * skipped, and the first line may be a header (starting with a letter). A row must hold exactly 45 numbers and nothing else (spaces and
+ * tabs around them allowed, at most LINE_MAX_CHARS characters): any other row
+ * stops the run with exit status 2 and its line number. Writes one row per
+ * input: status, tau[6], e_v[6], alpha[6], with 17 significant digits (exact
+ * round trip of doubles); exit status 1 if any row's status is not OK.
  *
  * usage: @PREFIX@_testbench INPUT.csv [OUTPUT.csv]
  */
@@ -18,19 +21,25 @@
 #define N_IN 45
 #define LINE_MAX_CHARS 8192
 
-static int parse_row(char* line, double* v) {
-    char* p = line;
+static const char* skip_blanks(const char* p) {
+    while (*p == ' ' || *p == '\t') {
+        ++p;
+    }
+    return p;
+}
+
+/* 1 if `line` is exactly N_IN comma-separated numbers, else 0. */
+static int parse_row(const char* line, double* v) {
+    const char* p = line;
     char* end;
     int k;
     for (k = 0; k < N_IN; ++k) {
+        p = skip_blanks(p);
         v[k] = strtod(p, &end);
         if (end == p) {
             return 0;
         }
-        p = end;
-        while (*p == ' ' || *p == '\t') {
-            ++p;
-        }
+        p = skip_blanks(end);
         if (k < N_IN - 1) {
             if (*p != ',') {
                 return 0;
@@ -38,7 +47,10 @@ static int parse_row(char* line, double* v) {
             ++p;
         }
     }
-    return 1;
+    if (*p == '\r') {
+        ++p;
+    }
+    return *p == '\n' || *p == '\0';
 }
 
 static void fill(@PREFIX@_input* in, const double* v) {
@@ -87,12 +99,21 @@ int main(int argc, char** argv) {
         @PREFIX@_input x;
         @PREFIX@_output y;
         int status;
+        size_t len = strlen(line);
         ++row;
-        if (line[0] == '#' || isalpha((unsigned char)line[0]) || line[0] == '\n' || line[0] == '\0') {
+        /* a line fgets did not read to its newline is too long, or a NUL byte cut it */
+        if (len == 0 || (line[len - 1] != '\n' && !feof(in))) {
+            fprintf(stderr, "%s: line %ld: longer than %d characters or contains a NUL byte\n", argv[0],
+                    row, LINE_MAX_CHARS - 2);
+            return 2;
+        }
+        if (line[0] == '#' || (row == 1 && isalpha((unsigned char)line[0])) || line[0] == '\n'
+            || (line[0] == '\r' && line[1] == '\n')) {
             continue;
         }
         if (!parse_row(line, v)) {
-            fprintf(stderr, "%s: line %ld: expected %d comma-separated numbers\n", argv[0], row, N_IN);
+            fprintf(stderr, "%s: line %ld: expected exactly %d comma-separated numbers\n", argv[0], row,
+                    N_IN);
             return 2;
         }
         fill(&x, v);

@@ -1,0 +1,113 @@
+"""The C toolchain: the one home of compiler lookup, flags and compiling.
+
+Every C compile of auvsym goes through `run_compiler`: the exported
+controller (``codegen``) and the just-in-time compiled simulation step alike.
+The compiler runs as a subprocess of Python (not through C's ``system()``,
+which ignores SIGINT in the caller), so Ctrl-C and SIGTERM during a compile
+interrupt auvsym cleanly instead of surfacing as a failed compile.
+
+No FMA contraction and no fast-math in any flag list: CasADi-generated code
+compiled with these flags computes bit for bit what the CasADi virtual
+machine computes (SPEC section 10), so compiling changes the speed, never
+the trajectory.
+"""
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import casadi as ca
+
+from .errors import AuvsymRuntimeError
+
+__all__ = ["CompilerError", "C_FLAGS", "GENERATED_C_FLAGS", "JIT_FLAGS", "find_compiler",
+           "compiler_available", "run_compiler", "compile_function"]
+
+#: Flags of hand-written C (the controller's API, its test bench): strict.
+C_FLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror"]
+#: Flags of CasADi-generated C exported to users (its entry point ignores
+#: `mem`, `iw`, `w`).
+GENERATED_C_FLAGS = C_FLAGS + ["-Wno-unused-parameter"]
+#: Flags of CasADi-generated C compiled for the simulation (not warning-clean
+#: by CasADi's design: mapaccum and external calls).
+JIT_FLAGS = ["-O2", "-ffp-contract=off"]
+
+
+class CompilerError(AuvsymRuntimeError):
+    """No C compiler, or compiling / loading C code failed."""
+
+
+def _candidates():
+    return [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
+
+
+def find_compiler():
+    """The C compiler: ``$CC`` if set, else the first of cc, gcc, clang on PATH.
+
+    Raises
+    ------
+    CompilerError
+        If none is found.
+    """
+    for name in _candidates():
+        path = shutil.which(name)
+        if path:
+            return path
+    raise CompilerError(f"no C compiler found (looked for {', '.join(_candidates())}; set CC)")
+
+
+def compiler_available():
+    """Whether `find_compiler` finds one."""
+    return any(shutil.which(name) for name in _candidates())
+
+
+def run_compiler(args):
+    """Run the compiler with `args` (a list, never a shell string).
+
+    Raises
+    ------
+    CompilerError
+        The compiler is missing or fails (its stderr in the message).
+    KeyboardInterrupt
+        On SIGINT (or SIGTERM raised as one) while it runs; the compiler is
+        stopped first.
+    """
+    cmd = [find_compiler(), *args]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    except OSError as exc:
+        raise CompilerError(f"cannot run {cmd[0]}: {exc}") from None
+    if res.returncode != 0:
+        raise CompilerError(f"{' '.join(cmd)} failed:\n{res.stderr.strip()}")
+
+
+def compile_function(f, directory, libraries=()):
+    """Compile a CasADi Function to a shared library and load it.
+
+    Parameters
+    ----------
+    f : casadi.Function
+    directory : str or pathlib.Path
+        Where the C source and the library go (the caller removes it).
+    libraries : sequence of str
+        Shared libraries defining the externals `f` calls (linked, with an
+        rpath to their directories).
+
+    Returns
+    -------
+    casadi.Function
+        ``casadi.external`` of the library: same name, inputs and outputs as
+        `f`, and bit for bit the same results.
+    """
+    directory = Path(directory)
+    name = f.name()
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "verbose": False})
+    cg.add(f)
+    cg.generate(str(directory) + os.sep)
+    so = directory / f"{name}.so"
+    libs = [str(Path(p).resolve()) for p in libraries]
+    rpath = [f"-Wl,-rpath,{Path(p).parent}" for p in libs]
+    run_compiler([*JIT_FLAGS, "-fPIC", "-shared", str(directory / f"{name}.c"), "-o", str(so), *libs, *rpath,
+                  "-lm"])
+    return ca.external(name, str(so))
