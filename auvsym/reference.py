@@ -36,7 +36,7 @@ _BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b,
 _MAX_LENGTH = 2000
 #: Deepest nesting of an expression's syntax tree (each operator, call or
 #: sign is a level); deeper ones are refused before any recursion limit.
-_MAX_DEPTH = 100
+_MAX_DEPTH = 200
 
 
 def parse_expression(text, t):

@@ -11,6 +11,7 @@ import dataclasses
 import functools
 import hashlib
 import json
+import os
 import tomllib
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from .files import read_input
 from .graph import Graph
 from .kinematics import PITCH_LIMIT
 from .reference import Reference, parse_expression
-from .validation import REQUIRED, TableReader
+from .validation import REQUIRED, TableReader, check_name
 from .vehicle import load_vehicle, resolve_vehicle
 
 __all__ = ["Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
@@ -224,11 +225,11 @@ def load_scenario(name_or_path):
     """
     text_path = str(name_or_path)
     builtin = _DATA / f"{text_path}.toml"
-    if "/" not in text_path and not text_path.endswith(".toml") and builtin.is_file():
+    if check_name(text_path) is None and not text_path.endswith(".toml") and builtin.is_file():
         path, src = builtin, f"<built-in scenario {text_path}>"
     else:
         path, src = Path(text_path), text_path
-        if not path.exists() and not path.is_symlink():
+        if not os.path.lexists(path):
             names = ", ".join(n for n, _ in builtin_scenarios())
             raise ScenarioError(src, "<file>", text_path,
                                 f"no such file or built-in scenario (built-in: {names})")

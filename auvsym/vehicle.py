@@ -18,6 +18,7 @@ import dataclasses
 import functools
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import casadi as ca
@@ -26,7 +27,7 @@ import numpy as np
 from .errors import VehicleError
 from .files import read_input
 from .kinematics import J, rotation, skew
-from .validation import TableReader
+from .validation import TableReader, check_name
 
 __all__ = ["Vehicle", "VehicleLimits", "load_vehicle", "builtin_vehicles",
            "coriolis_from_mass"]
@@ -199,9 +200,8 @@ def resolve_vehicle(name_or_path, base_dir=None):
     """The file a vehicle reference names: ``(path, src)``, where `src` is
     how messages name it. A built-in name wins over a file of that name."""
     text = str(name_or_path)
-    builtin = _DATA / f"{text}.toml"
-    if "/" not in text and not text.endswith(".toml") and builtin.is_file():
-        return builtin, f"<built-in vehicle {text}>"
+    if check_name(text) is None and not text.endswith(".toml") and (_DATA / f"{text}.toml").is_file():
+        return _DATA / f"{text}.toml", f"<built-in vehicle {text}>"
     path = Path(text)
     if base_dir is not None and not path.is_absolute():
         path = Path(base_dir) / path
@@ -225,7 +225,7 @@ def load_vehicle(name_or_path, base_dir=None):
         inertia matrix that is not symmetric positive definite.
     """
     path, src = resolve_vehicle(name_or_path, base_dir)
-    if not path.exists() and not path.is_symlink():
+    if not os.path.lexists(path):
         raise VehicleError(src, "vehicle", str(name_or_path),
                            f"no such built-in vehicle or file (built-in: {', '.join(builtin_vehicles())})")
     r = TableReader(src, read_input(path, src, VehicleError), VehicleError)
