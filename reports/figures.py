@@ -155,7 +155,9 @@ def lyapunov_figure(theorem, data, path):
 def force_figure(scenario, data, path):
     """|tau| of every agent and channel against the vehicle's actuation limits."""
     t, tau = data["t"], data["tau"]
-    lim = scenario.agents[0].model.limits
+    limits = {a.model.limits for a in scenario.agents}
+    # the dashed capability lines only when every vehicle has the same limits
+    lim = limits.pop() if len(limits) == 1 else None
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
     names = ["X", "Y", "Z", "K", "M", "N"]
     for half, ax in enumerate(axes):
@@ -166,7 +168,7 @@ def force_figure(scenario, data, path):
             bound = lim.force if half == 0 else lim.moment
             for c, b in enumerate(bound):
                 ax.axhline(b, color=COLORS[c], ls="--", lw=0.8)
-            ax.plot([], [], "k--", lw=0.8, label=f"{scenario.agents[0].model.name} capability")
+            ax.plot([], [], "k--", lw=0.8, label="vehicle capability")
         ax.set_ylabel("force (N)" if half == 0 else "moment (N m)")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, ncol=2)

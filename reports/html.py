@@ -161,8 +161,10 @@ def render(report, figure_paths):
     parts.append("<h2 id='plausibility'>Physical plausibility</h2>")
     pl = r["plausibility"]
     parts.append(f"<p class='note'>{_e(pl['statement'])}</p>")
-    parts.append(_table(["channel", "peak |tau| (max over AUVs)", "vehicle capability", "ratio"],
-                        [[_e(c["channel"]), fmt(c["peak"]), fmt(c["limit"]), fmt(c["ratio"])] for c in pl["channels"]]))
+    parts.append(_table(["channel", "peak |tau| (worst agent against its own vehicle)", "agent", "vehicle",
+                         "vehicle capability", "ratio"],
+                        [[_e(c["channel"]), fmt(c["peak"]), fmt(c["agent"]), _e(c["vehicle"] or "-"), fmt(c["limit"]),
+                          fmt(c["ratio"])] for c in pl["channels"]]))
     parts.append(f"<p>Peak surge speed {fmt(pl['peak_surge_speed'])} m/s against {fmt(pl['speed_limit'])} m/s.</p>")
     parts.append(_figure(r["figures"][8], figure_paths))
 

@@ -131,24 +131,36 @@ def _slips(scenario, led, summary):
 
 
 def _plausibility(scenario, data, summary):
-    lim = scenario.agents[0].model.limits
-    peak = np.array(summary["tau_peak"]).max(axis=0)
-    limits = (list(lim.force) + list(lim.moment)) if lim else [None] * 6
-    chans = [{"channel": c, "peak": float(p), "limit": l, "ratio": (float(p / l) if l else None)}
-             for c, p, l in zip(_CHANNELS, peak, limits)]
-    surge = float(np.abs(data["nu"][:, :, 0]).max())
+    """Peak commanded force of each channel against the limits of the agent's
+    own vehicle (each agent is judged by its vehicle, not agent 1's)."""
+    peaks = np.array(summary["tau_peak"])                       # (n, 6)
+    chans = []
+    for c, name in enumerate(_CHANNELS):
+        rows = []
+        for i, agent in enumerate(scenario.agents):
+            lim = agent.model.limits
+            limit = (list(lim.force) + list(lim.moment))[c] if lim else None
+            rows.append((float(peaks[i, c] / limit) if limit else None, float(peaks[i, c]), limit, i))
+        judged = [r for r in rows if r[0] is not None]
+        ratio, peak, limit, i = max(judged) if judged else (None, max(r[1] for r in rows), None, None)
+        chans.append({"channel": name, "peak": peak, "limit": limit, "ratio": ratio,
+                      "agent": None if i is None else i + 1,
+                      "vehicle": None if i is None else scenario.agents[i].model.label})
+    surge = np.abs(data["nu"][:, :, 0]).max(axis=0)              # (n,)
+    speeds = [a.model.limits.speed if a.model.limits else None for a in scenario.agents]
     worst = max((c for c in chans if c["ratio"]), key=lambda c: c["ratio"], default=None)
     if worst is None:
-        statement = "The vehicle file gives no actuation limits; peaks are listed without comparison."
+        statement = "The vehicle files give no actuation limits; peaks are listed without comparison."
     else:
-        statement = (f"The controller commands up to {worst['peak']:.4g} in {worst['channel']}, {worst['ratio']:.3g} times "
-                     f"what a {scenario.agents[0].model.name}-class vehicle can produce ({worst['limit']:g}). The model "
-                     f"is fully actuated and unconstrained, as in the paper: with k_ev = {scenario.gains.k_ev:g} and initial "
-                     f"errors of tens of metres the commanded forces are not physical, so the simulated accuracy says "
-                     f"nothing about a real REMUS-class vehicle. Peak surge speed {surge:.3g} m/s against "
-                     f"{lim.speed:g} m/s.")
-    return {"statement": statement, "channels": chans, "peak_surge_speed": surge,
-            "speed_limit": lim.speed if lim else None}
+        statement = (f"The controller commands up to {worst['peak']:.4g} in {worst['channel']} (agent {worst['agent']}), "
+                     f"{worst['ratio']:.3g} times what its vehicle {worst['vehicle']} can produce ({worst['limit']:g}). "
+                     f"The model is fully actuated and unconstrained, as in the paper: with k_ev = "
+                     f"{scenario.gains.k_ev:g} and initial errors of tens of metres the commanded forces are not "
+                     f"physical, so the simulated accuracy says nothing about a real vehicle of this class. Peak surge "
+                     f"speed {float(surge.max()):.3g} m/s"
+                     + (f" against {min(v for v in speeds if v):g} m/s." if any(speeds) else "."))
+    return {"statement": statement, "channels": chans, "peak_surge_speed": float(surge.max()),
+            "speed_limit": min((v for v in speeds if v), default=None)}
 
 
 def build_report(scenario, ledger_json, theorem, sim, sweeps, out_dir, progress=None):

@@ -481,3 +481,15 @@ def test_builtin_show_round_trips(tmp_path, name):
 def test_output_dir_lock_names_the_holder(tmp_path):
     with output_dir(tmp_path / "o"):
         assert (tmp_path / "o" / ".auvsym.lock").read_text().strip() == str(os.getpid())
+
+
+def test_report_judges_each_agent_by_its_own_vehicle(tmp_path):
+    from reports.report import _plausibility
+    weak = REMUS.replace("force = [20.0, 10.0, 10.0]", "force = [2.0, 1.0, 1.0]")
+    sc = load_scenario(fleet(tmp_path, weak))
+    peaks = np.full((3, 6), 5.0)
+    peaks[0, 0] = 15.0  # agent 1: 15 N of its 20 N; agents 2, 3: 5 N of their 2 N
+    pl = _plausibility(sc, {"nu": np.zeros((2, 3, 6))}, {"tau_peak": peaks.tolist()})
+    surge = pl["channels"][0]
+    assert surge["agent"] in (2, 3) and surge["ratio"] == 2.5 and surge["limit"] == 2.0
+    assert sc.agents[1].model.digest[:12] in surge["vehicle"]
