@@ -175,8 +175,10 @@ def cmd_codegen(args):
     from codegen import compile_shared, generate
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario)
-    gen = generate(scenario, agent=args.agent - 1, out_dir=args.out, prefix=args.prefix)
-    so = compile_shared(gen) if args.compile else None
+    out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name / "codegen"
+    with output_dir(out, "--out"):  # held from generating to compiling
+        gen = generate(scenario, agent=args.agent - 1, out_dir=out, prefix=args.prefix)
+        so = compile_shared(gen) if args.compile else None
     if args.json:
         print(json.dumps(gen.manifest, indent=2, sort_keys=True))
     else:

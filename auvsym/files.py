@@ -23,6 +23,7 @@ import math
 import os
 import stat
 import tempfile
+import threading
 import tomllib
 from pathlib import Path
 
@@ -37,6 +38,7 @@ __all__ = ["INPUT_MAX_BYTES", "LOCK_NAME", "read_input", "atomic_write", "output
 INPUT_MAX_BYTES = 4 * 1024 * 1024
 #: The lock file of an output directory.
 LOCK_NAME = ".auvsym.lock"
+_HELD, _HELD_LOCK = {}, threading.Lock()  # directory -> [lock fd, times this process holds it]
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -184,7 +186,7 @@ def output_dir(path, option="--out"):
 
     Creates the directory, checks that it is writable and takes an exclusive
     lock; a second run on the same directory is refused while the first
-    holds it.
+    holds it. Re-entrant: a process that holds the lock may enter again.
 
     Parameters
     ----------
@@ -203,23 +205,42 @@ def output_dir(path, option="--out"):
     """
     path = Path(path)
     _check_dir(path, option)
-    lock = path / LOCK_NAME
+    key = os.path.realpath(path)
+    with _HELD_LOCK:  # re-entrant within this process (flock is per open file)
+        held = _HELD.get(key)
+        if held is not None:
+            held[1] += 1
+    if held is None:
+        fd = _lock(path, option)
+        with _HELD_LOCK:
+            _HELD[key] = [fd, 1]
     try:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        yield path
+    finally:
+        with _HELD_LOCK:
+            entry = _HELD[key]
+            entry[1] -= 1
+            if entry[1] == 0:
+                del _HELD[key]
+                os.close(entry[0])  # releases the lock
+
+
+def _lock(path, option):
+    """Open ``path/LOCK_NAME`` and take its exclusive lock; the open fd."""
+    try:
+        fd = os.open(path / LOCK_NAME, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
     except OSError as exc:
         raise OutputError(f"{option} {str(path)!r}: cannot create the lock file ({exc.strerror})") from None
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
-            raise OutputError(f"{option} {str(path)!r}: in use by another auvsym run (pid {holder}); "
-                              f"wait for it to finish or choose another output directory") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        yield path
-    finally:
-        os.close(fd)  # releases the lock
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise OutputError(f"{option} {str(path)!r}: in use by another auvsym run (pid {holder}); "
+                          f"wait for it to finish or choose another output directory") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
 
 
 def plain(obj):

@@ -117,18 +117,19 @@ def _run_cli(argv):
     return code, err.getvalue()
 
 
+def _in_tmp(seed, commands):
+    """Write `seed`'s files into a fresh directory and run each command on them."""
+    scenario, vehicle, _ = mutate(seed)
+    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
+        Path("scenario.toml").write_bytes(scenario)
+        if vehicle is not None:
+            Path("vehicle.toml").write_bytes(vehicle)
+        return [(argv[0], *_run_cli(argv)) for argv in commands]
+
+
 def run_seed(seed):
     """Worker: the outcome of `seed`: ``[(command, exit code, stderr), ...]``."""
-    scenario, vehicle, _ = mutate(seed)
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "scenario.toml"
-        path.write_bytes(scenario)
-        if vehicle is not None:
-            (Path(tmp) / "vehicle.toml").write_bytes(vehicle)
-        results = [("show", *_run_cli(["show", str(path)]))]
-        with contextlib.chdir(tmp):
-            results.append(("verify", *_run_cli(["verify", str(path), "--samples", "50"])))
-    return results
+    return _in_tmp(seed, [["show", "scenario.toml"], ["verify", "scenario.toml", "--samples", "50"]])
 
 
 def _outcomes(seeds):
@@ -174,10 +175,4 @@ def test_the_mutations_reach_verify():
 
 
 def run_seed_show_only(seed):
-    scenario, vehicle, _ = mutate(seed)
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "scenario.toml"
-        path.write_bytes(scenario)
-        if vehicle is not None:
-            (Path(tmp) / "vehicle.toml").write_bytes(vehicle)
-        return _run_cli(["show", str(path)])[0]
+    return _in_tmp(seed, [["show", "scenario.toml"]])[0][1]

@@ -493,3 +493,16 @@ def test_report_judges_each_agent_by_its_own_vehicle(tmp_path):
     surge = pl["channels"][0]
     assert surge["agent"] in (2, 3) and surge["ratio"] == 2.5 and surge["limit"] == 2.0
     assert sc.agents[1].model.digest[:12] in surge["vehicle"]
+
+
+def test_output_dir_is_reentrant_in_one_process_and_exclusive_across(tmp_path):
+    out = tmp_path / "o"
+    with output_dir(out), output_dir(out):
+        probe = subprocess.run([sys.executable, "-c", HOLD, str(out)], capture_output=True, text=True, timeout=60)
+        assert probe.returncode != 0 and f"pid {os.getpid()}" in probe.stderr
+    probe = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert probe.stdout.readline().strip() == "locked"  # released once the outer block ended
+    finally:
+        probe.kill()
+        probe.wait()
