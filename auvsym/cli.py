@@ -11,6 +11,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -339,7 +340,8 @@ def _on_sigterm(signum, frame):
 
 def main(argv=None):
     """Entry point; returns the exit code."""
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    in_main = threading.current_thread() is threading.main_thread()  # signals go to the main thread only
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
@@ -364,7 +366,8 @@ def main(argv=None):
               f"(a bug in auvsym; rerun with AUVSYM_DEBUG=1 for the traceback)", file=sys.stderr)
         return EXIT_RUNTIME
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _one_line(exc):

@@ -506,3 +506,11 @@ def test_output_dir_is_reentrant_in_one_process_and_exclusive_across(tmp_path):
     finally:
         probe.kill()
         probe.wait()
+
+
+def test_main_runs_outside_the_main_thread(capsys):
+    codes = []
+    t = threading.Thread(target=lambda: codes.append(main(["show", "paper", "--json"])))
+    t.start()
+    t.join()
+    assert codes == [0] and json.loads(capsys.readouterr().out)["name"] == "paper"
