@@ -3,7 +3,7 @@
 The symbolic core: kinematics (eqs. 1-2), vehicle model (eq. 3), quantizers
 (eqs. 7, 9), graph (section 2.3), reference trajectories, the control law
 (eq. 49), distributed observers (eqs. 19-22) and scenarios. The packages
-``verification``, ``codegen`` and ``reports`` build on it; the core never
+``auvsym.verification``, ``auvsym.codegen`` and ``auvsym.reports`` build on it; the core never
 imports them.
 """
 

@@ -161,7 +161,7 @@ def cmd_show(args):
 
 
 def cmd_verify(args):
-    from verification import verify
+    from auvsym.verification import verify
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario)
     ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
@@ -173,7 +173,7 @@ def cmd_verify(args):
 
 
 def cmd_codegen(args):
-    from codegen import compile_shared, generate
+    from auvsym.codegen import compile_shared, generate
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name / "codegen"
@@ -224,7 +224,7 @@ def compiled_controllers(scenario, build_dir):
     per_agent : list of (prefix, library) per agent (to load them elsewhere)
     """
     import casadi as ca
-    from codegen import compile_shared, generate
+    from auvsym.codegen import compile_shared, generate
     functions, per_agent, libraries = [None] * scenario.n, [None] * scenario.n, []
     for digest, (vehicle, agents) in scenario.vehicles.items():
         # the directory is named by the digest: dlopen caches libraries by path,
@@ -291,7 +291,7 @@ DELTAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8)
 
 
 def cmd_report(args):
-    from reports import MARKER, check_out_dir, prepare_out_dir
+    from auvsym.reports import MARKER, check_out_dir, prepare_out_dir
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name
@@ -304,8 +304,8 @@ def cmd_report(args):
 
 
 def _report(args, scenario, out):
-    from reports import build_report, delta_sweep, sigma_sweep
-    from verification import theorem1, verify
+    from auvsym.reports import build_report, delta_sweep, sigma_sweep
+    from auvsym.verification import theorem1, verify
     start = time.perf_counter()
     ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
     _progress("compiling the controllers")

@@ -52,7 +52,7 @@ def _interleave(funcs, repeats):
 
 def controller_figures(work, quick):
     sc = load_scenario("paper")
-    from codegen import compile_shared, generate
+    from auvsym.codegen import compile_shared, generate
     t0 = time.perf_counter()
     gen = generate(sc, out_dir=work / "codegen")
     t_gen = time.perf_counter() - t0
@@ -195,9 +195,9 @@ def _peak_memory(duration):
 # ----- verification -------------------------------------------------------------
 
 def verification_figures(quick):
-    from verification import theorem1
-    from verification.lyapunov import FleetLyapunov
-    from verification.samplers import fleet_samples
+    from auvsym.verification import theorem1
+    from auvsym.verification.lyapunov import FleetLyapunov
+    from auvsym.verification.samplers import fleet_samples
     sc = load_scenario("paper")
     fl = FleetLyapunov(sc, theorem1(sc))
     n = 10_000
@@ -218,7 +218,7 @@ def verification_figures(quick):
             "verify_V3dot_samples_per_s_numpy": _stats([1 / x for x in t["numpy"]]),
             "verify_V3dot_ratio": statistics.median(t["numpy"]) / statistics.median(t["auvsym"])}
     t0 = time.perf_counter()
-    from verification import verify
+    from auvsym.verification import verify
     verify(sc, samples=10_000, seed=0)
     figs["verify_paper_10k_all_checks_s"] = time.perf_counter() - t0
     return figs
@@ -251,9 +251,9 @@ def scenario_n(n, graph, work):
 
 
 def scaling_figures(lib, work, quick):
-    from verification import theorem1
-    from verification.lyapunov import FleetLyapunov
-    from verification.samplers import fleet_samples
+    from auvsym.verification import theorem1
+    from auvsym.verification.lyapunov import FleetLyapunov
+    from auvsym.verification.samplers import fleet_samples
     # the compiled chunk's C grows with n and gcc -O2 time with it (n = 100 had
     # not finished after 2 minutes): compiled up to n = 30, uncompiled (C
     # controllers from the CasADi VM) up to 300

@@ -1,4 +1,4 @@
-"""codegen: the controller of one agent as embedded C (SPEC sections 6, 10, 12).
+"""auvsym.codegen: the controller of one agent as embedded C (SPEC sections 6, 10, 12).
 
 `generate` writes the CasADi-generated C of the same ``ca.Function`` that the
 verification and the simulation use, a small documented C API (named structs,

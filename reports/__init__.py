@@ -1,4 +1,4 @@
-"""reports: theoretical bounds against simulation, as a report people read.
+"""auvsym.reports: theoretical bounds against simulation, as a report people read.
 
 `build_report` writes ``index.html`` (self-contained), the PNG figures and
 ``report.json`` from results the CLI computes with ``verify`` and

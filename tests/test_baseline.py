@@ -79,9 +79,9 @@ def test_v3_dot_by_hand_equals_the_verifications(paper):
     # derivative written out by hand, on fleet samples, lower hysteresis branch
     import casadi as ca
     from auvsym.quantizers import hysteresis_branches
-    from verification import theorem1
-    from verification.lyapunov import FleetLyapunov
-    from verification.samplers import fleet_samples
+    from auvsym.verification import theorem1
+    from auvsym.verification.lyapunov import FleetLyapunov
+    from auvsym.verification.samplers import fleet_samples
     fl = FleetLyapunov(paper, theorem1(paper))
     s = fleet_samples(np.random.default_rng(3), paper, 40)
     v = fl.evaluate(s)

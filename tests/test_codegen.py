@@ -14,7 +14,7 @@ import pytest
 
 from auvsym.cli import main
 from auvsym.control_law import INPUTS, SOLVE_ITERATIONS, controller_function
-from codegen import compile_shared, generate
+from auvsym.codegen import compile_shared, generate
 from auvsym.files import LOCK_NAME
 
 CC = shutil.which("cc") or shutil.which("gcc")

@@ -79,7 +79,7 @@ def test_injected_name_is_refused_and_never_runs(tmp_path, monkeypatch, capsys, 
 
 @needs_cc
 def test_codegen_refuses_a_name_that_bypassed_the_loader(paper, tmp_path, monkeypatch):
-    from codegen import CodegenError, generate
+    from auvsym.codegen import CodegenError, generate
     monkeypatch.chdir(tmp_path)
     with pytest.raises(CodegenError, match="name"):
         generate(paper.with_changes(name=EVIL), out_dir=tmp_path / "cg")
@@ -163,7 +163,7 @@ def test_each_vehicle_gets_its_own_compiled_controller(tmp_path):
 
 
 def test_undamped_vehicle_under_a_known_name_fails_P3(tmp_path):
-    from verification import verify
+    from auvsym.verification import verify
     sc = load_scenario(fleet(tmp_path, UNDAMPED))
     p3 = verify(sc, samples=200)["P3"]
     assert not p3.holds and sc.agents[1].model.digest[:12] in p3.counterexample["vehicle"]
@@ -484,7 +484,7 @@ def test_output_dir_lock_names_the_holder(tmp_path):
 
 
 def test_report_judges_each_agent_by_its_own_vehicle(tmp_path):
-    from reports.report import _plausibility
+    from auvsym.reports.report import _plausibility
     weak = REMUS.replace("force = [20.0, 10.0, 10.0]", "force = [2.0, 1.0, 1.0]")
     sc = load_scenario(fleet(tmp_path, weak))
     peaks = np.full((3, 6), 5.0)

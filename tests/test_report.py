@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from auvsym.cli import main
-from reports import figures
-from reports.html import fmt, numbers
+from auvsym.reports import figures
+from auvsym.reports.html import fmt, numbers
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 PAPER = (Path(__file__).parents[1] / "auvsym" / "data" / "scenarios" / "paper.toml").read_text()
@@ -139,7 +139,7 @@ def fake_run(paper, n_t=50):
 @pytest.mark.parametrize("name", ["graph", "paths", "coordination", "position", "attitude", "lyapunov", "force",
                                   "sigma", "delta"])
 def test_figures_have_units_legends_captions(paper, captured, name, tmp_path):
-    from verification import theorem1
+    from auvsym.verification import theorem1
     data, th = fake_run(paper), theorem1(paper)
     rows_s = [{"sigma": s, "steady_position_error": 1e-3, "convergence_time": 10.0} for s in (0.1, 0.5)]
     rows_d = [{"delta": d, "switches": 100, "kappa": 0.05} for d in (0.1, 0.5)]
@@ -166,7 +166,7 @@ def test_figures_have_units_legends_captions(paper, captured, name, tmp_path):
 
 def test_a_diverging_sweep_point_is_a_result(short_paper, c_agents):
     # dt beyond the sampled loop's limit: the point diverges; the sweep reports it
-    from reports.sweeps import _point
+    from auvsym.reports.sweeps import _point
     bad = Path(short_paper).with_name("unstable.toml")
     bad.write_text(Path(short_paper).read_text().replace("dt = 1e-4", "dt = 2e-3"))
     row = _point((str(bad), "sigma", 0.4, 2.0, c_agents))

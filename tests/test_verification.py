@@ -12,9 +12,9 @@ from auvsym.closed_loop import FleetClosedLoop
 from auvsym.control_law import controller_function, controller_symbols, INPUTS, OUTPUTS
 from auvsym.quantizers import hysteresis_step, log_quantize
 from auvsym.scenario import InputQuantizer, MeasurementQuantizer, SimulationSettings, load_scenario
-from verification import control_claims, properties, quantizer_claims, theorem1
-from verification.lyapunov import lyapunov_checks
-from verification.sampling_period import SampledLinearization, check_sampling_period
+from auvsym.verification import control_claims, properties, quantizer_claims, theorem1
+from auvsym.verification.lyapunov import lyapunov_checks
+from auvsym.verification.sampling_period import SampledLinearization, check_sampling_period
 
 N = 3000  # samples for the break tests: enough to hit each failure many times
 

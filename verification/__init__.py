@@ -1,4 +1,4 @@
-"""verification: the paper's claims ledger, checked on samples (SPEC sections 3-5, 8, 9).
+"""auvsym.verification: the paper's claims ledger, checked on samples (SPEC sections 3-5, 8, 9).
 
 `verify` runs every check of SPEC section 9 for a scenario and returns a
 `Ledger` of typed `CheckResult` verdicts with evidence; `theorem1` gives the
