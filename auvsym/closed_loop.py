@@ -89,6 +89,31 @@ class FleetClosedLoop:
         return ca.vertcat(*[sum((B[i, k] * e1[i] for i in range(self.n) if B[i, k] != 0), ca.SX.zeros(3))
                             for k in range(B.shape[1])])
 
+    def lyapunov(self, e1, e2, e_v):
+        """The Lyapunov functions of the proof, from the errors.
+
+        Parameters
+        ----------
+        e1, e2 : list of casadi.SX, shape (3,) each
+            Per-agent position and attitude errors, eqs. (12)-(13).
+        e_v : list of casadi.SX, shape (6,) each
+            Per-agent velocity errors ``nu - alpha``.
+
+        Returns
+        -------
+        dict
+            ``V1 = |e_cc|^2 / 2`` (26), ``V2 = sum |e2i|^2 / 2`` (32),
+            ``V3 = V1 + V2 + sum e_vi^T M_i e_vi / 2`` (37), and
+            ``Vn = sum |e1i|^2 / 2`` (node-V, beyond the paper).
+        """
+        ecc = self.e_cc(e1)
+        V1 = 0.5 * ca.dot(ecc, ecc)                                               # (26)
+        V2 = 0.5 * sum(ca.dot(e, e) for e in e2)                                  # (32)
+        V3 = V1 + V2 + 0.5 * sum(ca.dot(ev, ca.mtimes(ca.DM(a.model.M), ev))      # (37)
+                                 for ev, a in zip(e_v, self.scenario.agents))
+        Vn = 0.5 * sum(ca.dot(e, e) for e in e1)
+        return {"V1": V1, "V2": V2, "V3": V3, "Vn": Vn}
+
     def consensus(self, e1, e1_dot=None, noise=None):
         """The consensus inputs ``sum_j a_ij Q(e1i - e1j)`` and their rates.
 

@@ -179,11 +179,8 @@ class FleetSimulator:
             force = force + ca.repmat(ca.DM(sc.disturbance.force), n, 1)
         tau_peak = ca.fmax(acc[0:6 * n], ca.fabs(tau))
         switches = acc[6 * n:12 * n] + (q != q_prev)
-        ecc = loop.e_cc(e1)
-        V1 = 0.5 * ca.dot(ecc, ecc)
-        V2 = 0.5 * sum(ca.dot(e, e) for e in e2)
-        V3 = V1 + V2 + 0.5 * sum(ca.dot(e_v[6 * i:6 * i + 6], ca.mtimes(ca.DM(a.model.M), e_v[6 * i:6 * i + 6]))
-                                 for i, a in enumerate(sc.agents))
+        V = loop.lyapunov(e1, e2, [e_v[6 * i:6 * i + 6] for i in range(n)])
+        V1, V2, V3 = V["V1"], V["V2"], V["V3"]
         metrics = ca.vertcat(
             ca.mmax(ca.vertcat(*[ca.norm_2(e) for e in e1])),
             ca.mmax(ca.vertcat(*[ca.norm_2(e) for e in e2])),

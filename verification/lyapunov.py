@@ -69,16 +69,12 @@ class FleetLyapunov:
         x, t = loop.x, loop.t
         c_sym = [ca.SX.sym(f"c{i}", 3) for i in range(n)]
         e1, e2 = loop.errors(x, t)
-        ecc = loop.e_cc(e1)
-        V1 = 0.5 * ca.dot(ecc, ecc)
-        V2 = 0.5 * sum(ca.dot(e, e) for e in e2)
-        Vn = 0.5 * sum(ca.dot(e, e) for e in e1)
         c_val, c_rate_true = loop.consensus(e1, loop.e1_dot(x, t))
         c_rate = [ca.SX.zeros(3)] * n if loop.quantized else c_rate_true
         ctrl = loop.control(x, t, c_sym, c_rate)
         e_v, tau = ctrl["e_v"], ctrl["tau"]
-        V3 = V1 + V2 + 0.5 * sum(ca.dot(ev, ca.mtimes(ca.DM(a.model.M), ev))
-                                 for ev, a in zip(e_v, sc.agents))
+        V = loop.lyapunov(e1, e2, e_v)
+        V1, V2, V3, Vn = V["V1"], V["V2"], V["V3"], V["Vn"]
         q = ca.SX.sym("q", 6 * n)
         xdot = loop.plant(x, q)
         xt, xtdot = ca.vertcat(x, t), ca.vertcat(xdot, 1)
