@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .errors import AuvsymError, AuvsymRuntimeError
 from .files import json_text, output_dir
+from .integrators import INTEGRATORS
 
 __all__ = ["main", "EXIT_OK", "EXIT_FINDING", "EXIT_USAGE", "EXIT_RUNTIME"]
 
@@ -88,7 +89,7 @@ def build_parser():
     _scenario_arg(p)
     p.add_argument("--duration", type=_positive_float, help="horizon in s (default: the scenario's)")
     p.add_argument("--dt", type=_positive_float, help="control period in s (default: the scenario's)")
-    p.add_argument("--integrator", choices=["rk", "cvodes", "idas", "collocation"],
+    p.add_argument("--integrator", choices=INTEGRATORS,
                    help="CasADi integrator plugin (default: the scenario's)")
     p.add_argument("--controller", choices=["c", "casadi"], default="c",
                    help="c: the generated C, compiled and loaded with casadi.external (default); "
@@ -269,18 +270,17 @@ def cmd_simulate(args):
                             args.save_every, False if args.no_jit else None)
     s = result.summary
     if args.json:
-        print(json_text(s), end="")
+        print(json_text(s.to_dict()), end="")
     else:
-        print(f"{scenario.name}: {s['steps']} steps of {s['dt']:g} s ({s['duration']:g} s), integrator "
-              f"{s['integrator']}, controller {s['controller']} (jit {s['jit']}), {s['wall_time_s']:.1f} s wall")
-        for key in ("final", "steady_state"):
-            m = s[key]
-            print(f"  {key:<13} |e1| <= {m['position_error_max']:.4g} m, |e2| <= {m['attitude_error_max']:.4g} rad,"
-                  f" |e_v| <= {m['velocity_error_max']:.4g}, formation {m['formation_error_max']:.4g} m,"
-                  f" centroid {m['centroid_error']:.4g} m")
+        print(f"{scenario.name}: {s.steps} steps of {s.dt:g} s ({s.duration:g} s), integrator "
+              f"{s.integrator}, controller {s.controller} (jit {s.jit}), {s.wall_time_s:.1f} s wall")
+        for key, m in (("final", s.final), ("steady_state", s.steady_state)):
+            print(f"  {key:<13} |e1| <= {m.position_error_max:.4g} m, |e2| <= {m.attitude_error_max:.4g} rad,"
+                  f" |e_v| <= {m.velocity_error_max:.4g}, formation {m.formation_error_max:.4g} m,"
+                  f" centroid {m.centroid_error:.4g} m")
         import numpy as np
-        print(f"  peak |tau| per channel (max over agents): {np.array(s['tau_peak']).max(axis=0).round(2).tolist()}")
-        print(f"  hysteresis switches per channel (sum over agents): {np.array(s['switches']).sum(axis=0).tolist()}")
+        print(f"  peak |tau| per channel (max over agents): {np.array(s.tau_peak).max(axis=0).round(2).tolist()}")
+        print(f"  hysteresis switches per channel (sum over agents): {np.array(s.switches).sum(axis=0).tolist()}")
         print(f"  written to {out}/ (trajectory.npz, trajectory.csv, summary.json)")
     return EXIT_OK
 

@@ -22,6 +22,7 @@ from .control_law import DELTA_MAX
 from .errors import AuvsymError, ExpressionError, GraphError, ScenarioError
 from .files import read_input
 from .graph import Graph
+from .integrators import INTEGRATORS
 from .kinematics import PITCH_LIMIT
 from .reference import Reference, parse_expression
 from .validation import REQUIRED, TableReader, check_name
@@ -32,8 +33,6 @@ __all__ = ["Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
            "load_scenario", "builtin_scenarios", "scenario_to_toml", "INTEGRATORS"]
 
 _DATA = Path(__file__).parent / "data" / "scenarios"
-#: CasADi integrator plugins the simulation accepts.
-INTEGRATORS = ("rk", "cvodes", "idas", "collocation")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,7 +20,8 @@ import auvsym
 from auvsym.closed_loop import FleetClosedLoop
 from auvsym.control_law import controller_function
 from auvsym.scenario import load_scenario
-from auvsym.simulation import FleetSimulator, _BufferedRunner, simulate
+from auvsym.fleet_step import FleetStep
+from auvsym.simulation import _BufferedRunner, simulate
 
 from . import baseline as bl
 
@@ -125,7 +126,7 @@ def _step_runner(sc, lib, steps, jit=True):
     and returns seconds per step. The chunk is compiled and linked with the C
     controllers (jit), or calls them from the CasADi VM."""
     ext = [ca.external(lib[0], lib[1])] * sc.n
-    sim = FleetSimulator(sc, ext, "c", jit=jit, libraries=[lib[1]])
+    sim = FleetStep(sc, ext, "c", jit=jit, libraries=[lib[1]])
     step = sim.step_function()
     t0 = time.perf_counter()
     run = _BufferedRunner(sim.chunk_runner(step, steps), sim, steps)

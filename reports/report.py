@@ -63,7 +63,7 @@ def _edge_norm(scenario, e1):
 
 def _bound_rows(scenario, led, data, summary):
     b = led["bounds"] or {}
-    ss_mask = data["t"] >= summary["steady_state_window"][0] - 1e-12
+    ss_mask = data["t"] >= summary.steady_state_window[0] - 1e-12
 
     def fin_ss(x):
         return float(x[-1]), float(x[ss_mask].max()) if ss_mask.any() else None
@@ -78,16 +78,16 @@ def _bound_rows(scenario, led, data, summary):
         f, s = fin_ss(arr)
         rows.append({"quantity": name, "bound": b.get(key), "paper_claim": None, "final": f, "steady_state": s})
     rows.append({"quantity": "max_i |e1i| (m), section 4", "bound": None, "paper_claim": PAPER_CLAIMS["position"],
-                 "final": summary["final"]["position_error_max"],
-                 "steady_state": summary["steady_state"]["position_error_max"]})
+                 "final": summary.final.position_error_max,
+                 "steady_state": summary.steady_state.position_error_max})
     rows.append({"quantity": "max_i |e2i| (rad), section 4", "bound": None, "paper_claim": PAPER_CLAIMS["attitude"],
-                 "final": summary["final"]["attitude_error_max"],
-                 "steady_state": summary["steady_state"]["attitude_error_max"]})
+                 "final": summary.final.attitude_error_max,
+                 "steady_state": summary.steady_state.attitude_error_max})
     rows.append({"quantity": "formation error, eq. (4) (m)", "bound": b.get("delta_theorem"), "paper_claim": None,
-                 "final": summary["final"]["formation_error_max"],
-                 "steady_state": summary["steady_state"]["formation_error_max"]})
+                 "final": summary.final.formation_error_max,
+                 "steady_state": summary.steady_state.formation_error_max})
     rows.append({"quantity": "centroid error, eq. (5) (m)", "bound": b.get("delta_theorem"), "paper_claim": None,
-                 "final": summary["final"]["centroid_error"], "steady_state": summary["steady_state"]["centroid_error"]})
+                 "final": summary.final.centroid_error, "steady_state": summary.steady_state.centroid_error})
     return rows
 
 
@@ -112,7 +112,7 @@ def _slips(scenario, led, summary):
                                       "estimate."},
         {"where": "section 4", "text": "the text gives d2 = [10, 110, 0] once and [10, -10, 0] once; the latter is used."},
         {"where": "eq. (5)", "text": "the centroid is compared with eta1d, but the offsets do not sum to zero: read literally "
-                                     f"the centroid stays {summary['centroid_offset_literal']:.4g} m away; auvsym reports "
+                                     f"the centroid stays {summary.centroid_offset_literal:.4g} m away; auvsym reports "
                                      "|mean e1i| as the centroid error."},
         {"where": "eqs. (18)-(36)", "text": "under the logarithmic quantizer the consensus term jumps, so alpha is "
                                             "discontinuous and its derivative (used in (49)) has impulses the backstepping "
@@ -133,7 +133,7 @@ def _slips(scenario, led, summary):
 def _plausibility(scenario, data, summary):
     """Peak commanded force of each channel against the limits of the agent's
     own vehicle (each agent is judged by its vehicle, not agent 1's)."""
-    peaks = np.array(summary["tau_peak"])                       # (n, 6)
+    peaks = np.array(summary.tau_peak)                          # (n, 6)
     chans = []
     for c, name in enumerate(_CHANNELS):
         rows = []
@@ -201,19 +201,19 @@ def build_report(scenario, ledger_json, theorem, sim, sweeps, out_dir, progress=
         paths[name] = out / name
         figs.append({"file": name, "title": title, "caption": draw(paths[name])})
     led = ledger_json
-    ss = summary["steady_state"]
+    ss = summary.steady_state
     verdict = (f"Scenario {scenario.name}: eq. (28) is {'satisfied' if led['admissible'] else 'violated'} "
                f"(sigma = {led['sigma']:.6g}, sigma_max = {led['sigma_max']:.6g}); "
                f"{len(led['failed'])} corrected claim(s) fail on samples ({', '.join(led['failed']) or 'none'}). "
-               f"In simulation the steady-state errors are {ss['position_error_max']:.4g} m and "
-               f"{ss['attitude_error_max']:.4g} rad against the paper's {PAPER_CLAIMS['position']} m and "
+               f"In simulation the steady-state errors are {ss.position_error_max:.4g} m and "
+               f"{ss.attitude_error_max:.4g} rad against the paper's {PAPER_CLAIMS['position']} m and "
                f"{PAPER_CLAIMS['attitude']} rad (band {BAND} m for convergence times).")
     report = {
         "title": f"auvsym report: {scenario.name}",
         "summary": verdict,
         "scenario": scenario.to_dict(),
         "verify": led,
-        "simulation": summary,
+        "simulation": summary.to_dict(),
         "bounds": _bound_rows(scenario, led, data, summary),
         "bounds_note": ("Theorem 1's bounds (60)-(62) apply: compare them with the simulated values." if theorem.applicable
                         else f"Theorem 1's bounds do not apply: {theorem.reason}. Only the paper's numeric claims are "

@@ -34,16 +34,15 @@ def _point(task):
     try:
         r = simulate(sc, controllers=controllers, controller_label="c", libraries=libs, duration=duration)
     except DivergenceError as exc:  # a result of the sweep, not a failure of the report
-        d = exc.result.summary["diverged"]
-        return {kind: value, "diverged_at": d["t"], "steady_position_error": None,
+        return {kind: value, "diverged_at": exc.result.summary.diverged.t, "steady_position_error": None,
                 "steady_attitude_error": None, "convergence_time": None, "switches": None, "tau_peak": None}
     s = r.summary
     return {kind: value, "diverged_at": None,
-            "steady_position_error": s["steady_state"]["position_error_max"],
-            "steady_attitude_error": s["steady_state"]["attitude_error_max"],
+            "steady_position_error": s.steady_state.position_error_max,
+            "steady_attitude_error": s.steady_state.attitude_error_max,
             "convergence_time": convergence_time(r.data["t"], r.data["position_error_max"]),
-            "switches": int(np.sum(s["switches"])),
-            "tau_peak": float(np.max(s["tau_peak"]))}
+            "switches": int(np.sum(s.switches)),
+            "tau_peak": float(np.max(s.tau_peak))}
 
 
 def _variant(sc, kind, value):

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -489,7 +490,7 @@ def test_report_judges_each_agent_by_its_own_vehicle(tmp_path):
     sc = load_scenario(fleet(tmp_path, weak))
     peaks = np.full((3, 6), 5.0)
     peaks[0, 0] = 15.0  # agent 1: 15 N of its 20 N; agents 2, 3: 5 N of their 2 N
-    pl = _plausibility(sc, {"nu": np.zeros((2, 3, 6))}, {"tau_peak": peaks.tolist()})
+    pl = _plausibility(sc, {"nu": np.zeros((2, 3, 6))}, types.SimpleNamespace(tau_peak=peaks.tolist()))
     surge = pl["channels"][0]
     assert surge["agent"] in (2, 3) and surge["ratio"] == 2.5 and surge["limit"] == 2.0
     assert sc.agents[1].model.digest[:12] in surge["vehicle"]

@@ -66,7 +66,7 @@ def test_c_and_casadi_controllers_give_the_same_trajectory(c_controllers):
     for key in ("eta", "nu", "tau", "q_tau"):
         scale = np.abs(rv.data[key]).max()
         assert np.abs(rc.data[key] - rv.data[key]).max() <= 1e-9 * scale, key
-    assert rc.summary["switches"] == rv.summary["switches"]
+    assert rc.summary.switches == rv.summary.switches
 
 
 def test_rk_and_cvodes_agree():
@@ -97,16 +97,17 @@ def test_same_seed_same_result():
 def test_summary_fields():
     r = simulate(load_scenario("paper"), duration=0.05)
     s = r.summary
+    d = s.to_dict()  # the keys of summary.json, SPEC section 12
     for key in ("steps", "dt", "duration", "integrator", "controller", "wall_time_s", "final",
                 "steady_state", "tau_peak", "switches"):
-        assert key in s
+        assert key in d
     for part in ("final", "steady_state"):
-        assert set(s[part]) == {"position_error_max", "attitude_error_max", "velocity_error_max",
+        assert set(d[part]) == {"position_error_max", "attitude_error_max", "velocity_error_max",
                                 "formation_error_max", "centroid_error"}
-    assert np.array(s["tau_peak"]).shape == (3, 6) and np.array(s["switches"]).shape == (3, 6)
-    assert s["steps"] == 500 and r.data["eta"].shape[1:] == (3, 6)
+    assert np.array(s.tau_peak).shape == (3, 6) and np.array(s.switches).shape == (3, 6)
+    assert s.steps == 500 and r.data["eta"].shape[1:] == (3, 6)
     # the accumulated peak covers every step, the saved samples only some
-    assert np.all(np.array(s["tau_peak"]) >= np.abs(r.data["tau"]).max(axis=0) - 1e-12)
+    assert np.all(np.array(s.tau_peak) >= np.abs(r.data["tau"]).max(axis=0) - 1e-12)
 
 
 def test_cli_writes_outputs(tmp_path, capsys):
@@ -172,5 +173,5 @@ def test_distributed_observers_in_the_loop(c_controllers):
     exact = simulate(sc.with_changes(observer=ObserverSettings("exact", 1.0)), controllers=ctrl,
                      controller_label="c", libraries=libs, duration=8.0, save_every=100)
     # the fleet still converges, later than with the exact reference
-    assert r.summary["final"]["formation_error_max"] < 0.05
-    assert r.summary["final"]["position_error_max"] > exact.summary["final"]["position_error_max"]
+    assert r.summary.final.formation_error_max < 0.05
+    assert r.summary.final.position_error_max > exact.summary.final.position_error_max

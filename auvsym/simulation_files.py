@@ -1,0 +1,78 @@
+"""The files of a simulation run (SPEC section 12): ``trajectory.npz``,
+``trajectory.csv`` and ``summary.json``, and the check that they belong
+together."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .files import atomic_write, json_text, sha256_file
+
+__all__ = ["OUTPUT_FILES", "write_outputs", "check_outputs"]
+
+#: The files a run writes before ``summary.json``, whose digests it records.
+OUTPUT_FILES = ("trajectory.npz", "trajectory.csv")
+
+
+def write_outputs(result, out_dir):
+    """Write ``trajectory.npz``, ``trajectory.csv`` and ``summary.json``.
+
+    Each file is written atomically (`auvsym.files.atomic_write`), and
+    ``summary.json`` last, holding the SHA-256 of the files it vouches for
+    (``"files"``): a run that fails leaves no summary, and a summary next to
+    files of another run is detected by `check_outputs`. The caller holds the
+    directory's lock (`auvsym.files.output_dir`).
+
+    Raises
+    ------
+    auvsym.errors.AuvsymRuntimeError
+        Writing failed (disk full, read-only directory); no summary is left.
+    """
+    out = Path(out_dir)
+    (out / "summary.json").unlink(missing_ok=True)  # it must never describe the new files
+    data = result.data
+    atomic_write(out / "trajectory.npz", lambda f: np.savez_compressed(f, **data))
+    cols, blocks = ["t"], [data["t"][:, None]]
+    for name in [k for k in data if k != "t"]:
+        arr = data[name]
+        if arr.ndim == 1:
+            cols.append(name)
+            blocks.append(arr[:, None])
+        else:
+            cols += [f"{name}_{i + 1}_{c}" for i in range(arr.shape[1]) for c in range(arr.shape[2])]
+            blocks.append(arr.reshape(arr.shape[0], -1))
+    atomic_write(out / "trajectory.csv",
+                 lambda f: np.savetxt(f, np.hstack(blocks), delimiter=",", header=",".join(cols),
+                                      comments="", fmt="%.10g"))
+    result.summary = dataclasses.replace(
+        result.summary, files={name: sha256_file(out / name) for name in OUTPUT_FILES})
+    atomic_write(out / "summary.json", json_text(result.summary.to_dict()))
+    return out
+
+
+def check_outputs(out_dir):
+    """Check that a run directory's files are the ones its summary vouches for.
+
+    Returns
+    -------
+    list of str
+        Problems found (empty: ``summary.json`` exists, says the run
+        completed, and every file it lists has the recorded SHA-256).
+    """
+    out = Path(out_dir)
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        return [f"{out / 'summary.json'}: unreadable ({exc})"]
+    problems = [] if summary.get("completed") else ["summary.json: the run did not complete"]
+    files = summary.get("files") or {}
+    for name in OUTPUT_FILES:
+        if name not in files:
+            problems.append(f"summary.json records no digest of {name}")
+        elif not (out / name).is_file():
+            problems.append(f"{name}: missing")
+        elif sha256_file(out / name) != files[name]:
+            problems.append(f"{name}: not the file this summary describes (SHA-256 differs)")
+    return problems

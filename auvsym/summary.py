@@ -1,0 +1,139 @@
+"""The result of a simulation run: saved samples and a typed summary.
+
+`Summary` is what ``summary.json`` holds (SPEC section 12), as a typed
+object; `Summary.to_dict` is its one serialisation.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from .quantizers import hysteresis_levels
+
+__all__ = ["METRICS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary"]
+
+#: Summary metrics (SPEC section 12), in the order of the step's accumulators.
+METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
+           "formation_error_max", "centroid_error")
+
+
+@dataclasses.dataclass(frozen=True)
+class Metrics:
+    """Error metrics of the fleet at one time or over a window."""
+
+    position_error_max: float  #: m, max over agents of |e1i|
+    attitude_error_max: float  #: rad, max over agents of |e2i|
+    velocity_error_max: float  #: m/s and rad/s, max over agents of |e_vi|
+    formation_error_max: float  #: m, eq. (4): max over pairs of |e1i - e1j|
+    centroid_error: float  #: m, eq. (5) read as |mean_i e1i|
+
+    @classmethod
+    def of(cls, values):
+        """From values in the order of `METRICS`."""
+        return cls(*(float(v) for v in values))
+
+
+@dataclasses.dataclass(frozen=True)
+class Divergence:
+    """Where a diverging run stopped."""
+
+    t: float  #: s
+    agent: int  #: agent number from 1 (0: a fleet-level quantity)
+    what: str  #: what happened, in words
+
+
+@dataclasses.dataclass(frozen=True)
+class Summary:
+    """The summary of a run (``summary.json``)."""
+
+    scenario: str
+    scenario_digest: str
+    completed: bool
+    steps: int
+    dt: float  #: s
+    duration: float  #: s, simulated
+    integrator: str
+    controller: str  #: "c" or "casadi"
+    jit: str  #: "off", "parts" or "chunk"
+    wall_time_s: float
+    saved_samples: int
+    final: Metrics
+    steady_state: Metrics  #: maxima over `steady_state_window`, at every step
+    steady_state_window: tuple  #: s, (start, end): the last 10 % of the horizon
+    centroid_offset_literal: float  #: m, eq. (5) read literally at the end
+    tau_peak: tuple  #: N, N m; (n, 6) nested: max |tau| per agent and channel
+    switches: tuple  #: (n, 6) nested: hysteresis output changes
+    levels_used: tuple | None  #: (n, 6) nested, Remark 4; None without input quantizer
+    diverged: Divergence | None = None
+    files: dict | None = None  #: SHA-256 of the files written with it
+
+    def to_dict(self):
+        """Plain data in the layout of ``summary.json``."""
+        d = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("diverged", "files") and value is None:
+                continue
+            if dataclasses.is_dataclass(value):
+                value = dataclasses.asdict(value)
+            elif isinstance(value, tuple):
+                value = _lists(value)
+            d[f.name] = value
+        return d
+
+
+def _lists(value):
+    return [_lists(v) for v in value] if isinstance(value, (tuple, list)) else value
+
+
+def _nested(array, kind=float):
+    return tuple(tuple(kind(v) for v in row) for row in array)
+
+
+@dataclasses.dataclass
+class SimulationResult:
+    """A simulated run: saved samples, summary, status."""
+
+    scenario: object
+    data: dict  #: arrays keyed as in trajectory.npz (t, eta, nu, tau, q_tau, e1, e2, e_v, V3, ...)
+    summary: Summary
+    completed: bool
+
+
+def build_summary(scenario, step, data, accumulators, steps, wall, completed, diverged=None):
+    """The `Summary` of a run.
+
+    Parameters
+    ----------
+    scenario : auvsym.scenario.Scenario
+    step : auvsym.fleet_step.FleetStep
+        The step that was run (period, horizon, integrator, modes).
+    data : dict
+        Saved records (`FleetStep.unpack`).
+    accumulators : dict of numpy.ndarray
+        ``tau_peak`` (6n,), ``switches`` (6n,), ``ss`` (5,) from the final state.
+    """
+    n = scenario.n
+    empty = data["t"].size == 0
+    final = Metrics.of(float("nan") if empty else data[name][-1] for name in METRICS)
+    centroid_literal = (float("nan") if empty else float(np.linalg.norm(
+        np.mean(data["eta"][-1, :, 0:3], axis=0) - scenario.reference.evaluate(data["t"][-1])[0][0, 0:3])))
+    tau_peak = accumulators["tau_peak"].reshape(n, 6)
+    return Summary(
+        scenario=scenario.name, scenario_digest=scenario.digest, completed=completed, steps=int(steps),
+        dt=step.dt, duration=steps * step.dt, integrator=step.integrator, controller=step.controller_label,
+        jit=step.jit, wall_time_s=wall, saved_samples=int(data["t"].size), final=final,
+        steady_state=Metrics.of(accumulators["ss"]),
+        steady_state_window=(0.9 * step.duration, step.duration),
+        centroid_offset_literal=centroid_literal, tau_peak=_nested(tau_peak),
+        switches=_nested(accumulators["switches"].reshape(n, 6), int),
+        levels_used=_levels_used(scenario, tau_peak), diverged=diverged)
+
+
+def _levels_used(scenario, tau_peak):
+    """Remark 4: positive hysteresis levels reachable with |tau_k| <= peak, (n, 6)."""
+    inp = scenario.input
+    if inp.kind != "hysteresis":
+        return None
+    return tuple(tuple(int(hysteresis_levels(inp.delta, inp.u_min, float(v)).size) for v in row)
+                 for row in tau_peak)
