@@ -30,7 +30,7 @@ from .vehicle import load_vehicle, resolve_vehicle
 
 __all__ = ["Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
            "ObserverSettings", "SimulationSettings", "Disturbance", "Scenario",
-           "load_scenario", "builtin_scenarios", "scenario_to_toml", "INTEGRATORS"]
+           "load_scenario", "builtin_scenarios", "scenario_to_toml", "validated", "INTEGRATORS"]
 
 _DATA = Path(__file__).parent / "data" / "scenarios"
 
@@ -149,9 +149,19 @@ class Scenario:
         g = self.gains
         return np.array([g.k_e1, g.k_e2, g.k_ev, g.epsilon, self.delta, self.tau_min])
 
-    def with_changes(self, **sections):
-        """A copy with some fields replaced (e.g. ``measurement=...``)."""
-        return dataclasses.replace(self, **sections)
+    def with_changes(self, **fields):
+        """A validated copy with some fields replaced (e.g. ``measurement=...``).
+
+        The copy goes through the same validation as a scenario file (the
+        agents keep their vehicle models), so a change that a file could not
+        make (``sigma = 5``, a disconnected graph) raises here, not later.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the dotted key and the bad value.
+        """
+        return validated(dataclasses.replace(self, **fields))
 
     def to_dict(self):
         """The resolved scenario as plain data, in the file schema."""
@@ -248,14 +258,15 @@ def _unit_open(x):
 MAX_AGENTS = 100_000
 
 
-def _build(r, base_dir, default_name):
+def _build(r, base_dir, default_name, models=None):
     name = r.name("name", default_name)
     description = r.string("description", "")
     tables = r.tables("agent", "agent")
     if len(tables) > MAX_AGENTS:
         raise r.error("agent", f"<{len(tables)} tables>", f"at most {MAX_AGENTS} agents are supported")
     vehicles = {}
-    agents = [_agent(a, base_dir, vehicles) for a in tables]
+    models = models or [None] * len(tables)
+    agents = [_agent(a, base_dir, vehicles, model) for a, model in zip(tables, models)]
     n = len(agents)
 
     g = r.table("graph", required=n > 1)
@@ -353,17 +364,19 @@ def _forbid(t, key, kind):
         raise t.error(key, t.data[key], f"has no meaning with kind = {kind!r}")
 
 
-def _agent(a, base_dir, vehicles):
-    """One [[agent]] table; `vehicles` caches the vehicles read so far."""
+def _agent(a, base_dir, vehicles, model=None):
+    """One [[agent]] table; `vehicles` caches the vehicles read so far; a
+    given `model` is used instead of reading the vehicle."""
     vehicle = a.string("vehicle", "remus100", max_length=4096)
-    path, src = resolve_vehicle(vehicle, str(base_dir))
-    if vehicle not in vehicles:
-        try:
-            vehicles[vehicle] = load_vehicle(vehicle, str(base_dir))
-        except AuvsymError as exc:
-            raise a.error("vehicle", vehicle, str(exc)) from None
-    model = vehicles[vehicle]
-    vehicle = vehicle if src.startswith("<built-in") else str(path.resolve())
+    if model is None:
+        path, src = resolve_vehicle(vehicle, str(base_dir))
+        if vehicle not in vehicles:
+            try:
+                vehicles[vehicle] = load_vehicle(vehicle, str(base_dir))
+            except AuvsymError as exc:
+                raise a.error("vehicle", vehicle, str(exc)) from None
+        model = vehicles[vehicle]
+        vehicle = vehicle if src.startswith("<built-in") else str(path.resolve())
     eta0 = a.vector("eta0", 6)
     if abs(eta0[4]) >= PITCH_LIMIT:
         raise ScenarioError(a.src, a.key("eta0[4]"), eta0[4],
@@ -407,10 +420,27 @@ def _check_reference(src, reference, duration):
 
 # ----- writing ------------------------------------------------------------
 
+def validated(scenario):
+    """`scenario` checked as a file would be (see `Scenario.with_changes`)."""
+    src = f"{scenario.source} (changed in Python)"
+    return _build(TableReader(src, _file_data(scenario), ScenarioError), None, scenario.name,
+                  models=[a.model for a in scenario.agents])
+
+
+def _file_data(scenario):
+    """`Scenario.to_dict` without the keys a file may not give (sigma, delta of
+    a quantizer of kind "none")."""
+    d = scenario.to_dict()
+    for sub, key in (("measurement", "sigma"), ("input", "delta")):
+        if d["quantizer"][sub]["kind"] == "none":
+            d["quantizer"][sub].pop(key)
+    return d
+
+
 def scenario_to_toml(scenario):
     """The resolved scenario as TOML text that `load_scenario` reads back to
     the same values."""
-    d = scenario.to_dict()
+    d = _file_data(scenario)
     lines = [f"# resolved scenario {json.dumps(scenario.name)} (from {json.dumps(scenario.source)}), every default filled in",
              f"name = {_toml(d['name'])}", f"description = {_toml(d['description'])}", ""]
     for agent in d["agent"]:
@@ -423,10 +453,7 @@ def scenario_to_toml(scenario):
         lines.append("")
     for sub in ("measurement", "input"):
         lines.append(f"[quantizer.{sub}]")
-        q = dict(d["quantizer"][sub])
-        if q["kind"] == "none":
-            q.pop("sigma" if sub == "measurement" else "delta")
-        lines += [f"{k} = {_toml(v)}" for k, v in q.items()]
+        lines += [f"{k} = {_toml(v)}" for k, v in d["quantizer"][sub].items()]
         lines.append("")
     for section in ("reference", "observer", "simulation", "disturbance"):
         if section in d:

@@ -1,6 +1,7 @@
 """Untrusted scenario and vehicle files: no text becomes code, identity by
 content, one run per output directory, clear errors instead of tracebacks."""
 
+import dataclasses
 import json
 import os
 import re
@@ -83,7 +84,7 @@ def test_codegen_refuses_a_name_that_bypassed_the_loader(paper, tmp_path, monkey
     from auvsym.codegen import CodegenError, generate
     monkeypatch.chdir(tmp_path)
     with pytest.raises(CodegenError, match="name"):
-        generate(paper.with_changes(name=EVIL), out_dir=tmp_path / "cg")
+        generate(dataclasses.replace(paper, name=EVIL), out_dir=tmp_path / "cg")
     assert not (tmp_path / "cg").exists()
 
 

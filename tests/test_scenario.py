@@ -1,5 +1,6 @@
 """SPEC section 11: scenario loading and validation, through the CLI (exit 2, one line)."""
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -7,7 +8,9 @@ from pathlib import Path
 import pytest
 
 from auvsym.cli import main
-from auvsym.scenario import load_scenario, scenario_to_toml, builtin_scenarios
+from auvsym.errors import ScenarioError
+from auvsym.scenario import (InputQuantizer, MeasurementQuantizer, builtin_scenarios, load_scenario,
+                             scenario_to_toml)
 
 PAPER = (Path(__file__).parents[1] / "auvsym" / "data" / "scenarios" / "paper.toml").read_text()
 
@@ -145,3 +148,21 @@ seed = 3
 def test_digest_is_stable(paper):
     assert re.fullmatch(r"[0-9a-f]{64}", paper.digest)
     assert load_scenario("paper").digest == paper.digest
+
+
+@pytest.mark.parametrize("change,key", [
+    (lambda sc: {"measurement": MeasurementQuantizer("logarithmic", 5.0, 0.01)}, "quantizer.measurement.sigma"),
+    (lambda sc: {"input": InputQuantizer("hysteresis", 0.9, 0.02)}, "quantizer.input.delta"),
+    (lambda sc: {"name": "../x"}, "name"),
+    (lambda sc: {"gains": dataclasses.replace(sc.gains, k_ev=-1.0)}, "gains.k_ev"),
+    (lambda sc: {"simulation": dataclasses.replace(sc.simulation, dt=1e3)}, "simulation.dt"),
+])
+def test_with_changes_validates_like_a_file(paper, change, key):
+    with pytest.raises(ScenarioError, match=re.escape(key + " = ")):
+        paper.with_changes(**change(paper))
+
+
+def test_with_changes_keeps_what_it_does_not_change(paper):
+    other = paper.with_changes(measurement=MeasurementQuantizer("none", 0.0, 0.01))
+    assert other.sigma == 0.0 and other.agents == paper.agents and other.graph == paper.graph
+    assert [a.model for a in other.agents] == [a.model for a in paper.agents]
