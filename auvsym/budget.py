@@ -131,7 +131,7 @@ def estimate_simulation(n, steps, save_every, compiled, key="simulation"):
     return _check(est, key)
 
 
-def estimate_verification(n, samples, key="--samples"):
+def estimate_verification(n, samples, key="samples"):
     """Estimate `auvsym verify`; raise `BudgetError` if it cannot fit in memory."""
     pairs = n * (n - 1) / 2
     memory = _BUILD_BASE + _BUILD_AGENT * n + _BUILD_PAIR * pairs + _VERIFY_BYTES * n * samples

@@ -1,9 +1,9 @@
 """Command-line interface ``auvsym`` (SPEC section 12).
 
-Exit codes: 0 done; 1 done but inadmissible / a corrected claim fails; 2 bad
-input or usage (one message on stderr, no traceback); 3 runtime failure.
-This is the only module of ``auvsym`` that ties the core to the packages
-above it (verification, codegen, reports).
+It parses the arguments, calls the application layer (`auvsym.app`), prints
+and maps errors to exit codes (`EXIT_CODES`): 0 done; 1 done but inadmissible
+or a corrected claim fails; 2 bad input or usage (one message on stderr, no
+traceback); 3 runtime failure; 128 + the signal on SIGINT / SIGTERM.
 """
 
 import argparse
@@ -12,11 +12,13 @@ import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
+import numpy as np
+
+from . import app
 from .errors import AuvsymError, AuvsymRuntimeError
-from .files import json_text, output_dir
+from .files import json_text
 from .integrators import INTEGRATORS
 
 __all__ = ["main", "EXIT_OK", "EXIT_FINDING", "EXIT_USAGE", "EXIT_RUNTIME"]
@@ -152,8 +154,8 @@ def cmd_scenarios(args):
 
 
 def cmd_show(args):
-    from .scenario import load_scenario, scenario_to_toml
-    scenario = load_scenario(args.scenario)
+    from .scenario import scenario_to_toml
+    scenario = app.load(args.scenario)
     if args.json:
         print(json.dumps(scenario.to_dict(), indent=2))
     else:
@@ -162,10 +164,7 @@ def cmd_show(args):
 
 
 def cmd_verify(args):
-    from auvsym.verification import verify
-    from .scenario import load_scenario
-    scenario = load_scenario(args.scenario)
-    ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
+    ledger = app.verify(args.scenario, samples=args.samples, seed=args.seed, progress=_progress)
     if args.json:
         print(json_text(ledger.to_json(), indent=1), end="")
     else:
@@ -174,25 +173,21 @@ def cmd_verify(args):
 
 
 def cmd_codegen(args):
-    from auvsym.codegen import compile_shared, generate
-    from .scenario import load_scenario
-    scenario = load_scenario(args.scenario)
-    out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name / "codegen"
-    with output_dir(out, "--out"):  # held from generating to compiling
-        gen = generate(scenario, agent=args.agent - 1, out_dir=out, prefix=args.prefix)
-        so = compile_shared(gen) if args.compile else None
+    scenario = app.load(args.scenario)
+    res = app.codegen(scenario, agent=args.agent - 1, out=args.out, prefix=args.prefix, compile=args.compile)
+    gen = res.generated
     if args.json:
         print(json.dumps(gen.manifest, indent=2, sort_keys=True))
-    else:
-        m = gen.manifest
-        print(f"controller of agent {args.agent} ({m['vehicle']['name']}) of scenario {scenario.name}: "
-              f"{m['instructions']} operations, CasADi {m['casadi_version']}")
-        for path in gen.files.values():
-            print(f"  {path}")
-        if so is not None:
-            print(f"  {so}  (loaded with casadi.external and checked against the CasADi Function)")
-        print(f"build and test without Python: make -C {gen.out_dir} && "
-              f"{gen.out_dir}/{gen.prefix}_testbench inputs.csv")
+        return EXIT_OK
+    m = gen.manifest
+    print(f"controller of agent {args.agent} ({m['vehicle']['name']}) of scenario {scenario.name}: "
+          f"{m['instructions']} operations, CasADi {m['casadi_version']}")
+    for path in gen.files.values():
+        print(f"  {path}")
+    if res.library is not None:
+        print(f"  {res.library}  (loaded with casadi.external and checked against the CasADi Function)")
+    print(f"build and test without Python: make -C {gen.out_dir} && "
+          f"{gen.out_dir}/{gen.prefix}_testbench inputs.csv")
     return EXIT_OK
 
 
@@ -213,117 +208,36 @@ class _Progress:
                 self.next += 0.1
 
 
-def compiled_controllers(scenario, build_dir):
-    """The agents' controllers as generated C, compiled and loaded with
-    casadi.external: one library per distinct vehicle, identified by its
-    content (`auvsym.vehicle.Vehicle.digest`), never by its name.
-
-    Returns
-    -------
-    functions : list of ca.Function, one per agent
-    libraries : list of str, the shared libraries
-    per_agent : list of (prefix, library) per agent (to load them elsewhere)
-    """
-    import casadi as ca
-    from auvsym.codegen import compile_shared, generate
-    functions, per_agent, libraries = [None] * scenario.n, [None] * scenario.n, []
-    for digest, (vehicle, agents) in scenario.vehicles.items():
-        # the directory is named by the digest: dlopen caches libraries by path,
-        # so two vehicles must never share one
-        gen = generate(scenario, agent=agents[0], out_dir=Path(build_dir) / digest[:24])
-        so = str(compile_shared(gen))
-        f = ca.external(gen.prefix, so)
-        libraries.append(so)
-        for i in agents:
-            functions[i], per_agent[i] = f, (gen.prefix, so)
-    return functions, sorted(libraries), per_agent
-
-
-def run_simulation(scenario, out, duration=None, dt=None, integrator=None, controller="c",
-                   save_every=None, jit=None, label="simulating", compiled=None):
-    """Simulate and write the outputs, holding the lock of `out`; shared by
-    simulate and report."""
-    from .simulation import DivergenceError, plan, simulate, write_outputs
-    plan(scenario, duration, dt, save_every, jit, compiled=controller == "c")  # refuse before any work
-    with output_dir(out, "--out") as out:
-        (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
-        if controller == "c":
-            controllers, libraries, _ = compiled or compiled_controllers(scenario, out / "controller")
-        else:
-            controllers, libraries = None, None
-        try:
-            result = simulate(scenario, controllers=controllers, controller_label=controller,
-                              duration=duration, dt=dt, integrator=integrator, save_every=save_every,
-                              jit=jit, libraries=libraries, progress=_Progress(label), notify=_progress)
-        except DivergenceError as exc:
-            write_outputs(exc.result, out)
-            raise
-        write_outputs(result, out)
-        return result
-
-
 def cmd_simulate(args):
-    from .scenario import load_scenario
-    scenario = load_scenario(args.scenario)
-    out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name / "simulation"
-    result = run_simulation(scenario, out, args.duration, args.dt, args.integrator, args.controller,
-                            args.save_every, False if args.no_jit else None)
+    scenario = app.load(args.scenario)
+    out = Path(args.out) if args.out else app.default_out(scenario, "simulation")
+    result = app.simulate(scenario, out, controller=args.controller, duration=args.duration, dt=args.dt,
+                          integrator=args.integrator, save_every=args.save_every,
+                          jit=False if args.no_jit else None, progress=_Progress("simulating"),
+                          notify=_progress)
     s = result.summary
     if args.json:
         print(json_text(s.to_dict()), end="")
-    else:
-        print(f"{scenario.name}: {s.steps} steps of {s.dt:g} s ({s.duration:g} s), integrator "
-              f"{s.integrator}, controller {s.controller} (jit {s.jit}), {s.wall_time_s:.1f} s wall")
-        for key, m in (("final", s.final), ("steady_state", s.steady_state)):
-            print(f"  {key:<13} |e1| <= {m.position_error_max:.4g} m, |e2| <= {m.attitude_error_max:.4g} rad,"
-                  f" |e_v| <= {m.velocity_error_max:.4g}, formation {m.formation_error_max:.4g} m,"
-                  f" centroid {m.centroid_error:.4g} m")
-        import numpy as np
-        print(f"  peak |tau| per channel (max over agents): {np.array(s.tau_peak).max(axis=0).round(2).tolist()}")
-        print(f"  hysteresis switches per channel (sum over agents): {np.array(s.switches).sum(axis=0).tolist()}")
-        print(f"  written to {out}/ (trajectory.npz, trajectory.csv, summary.json)")
+        return EXIT_OK
+    print(f"{scenario.name}: {s.steps} steps of {s.dt:g} s ({s.duration:g} s), integrator "
+          f"{s.integrator}, controller {s.controller} (jit {s.jit}), {s.wall_time_s:.1f} s wall")
+    for key, m in (("final", s.final), ("steady_state", s.steady_state)):
+        print(f"  {key:<13} |e1| <= {m.position_error_max:.4g} m, |e2| <= {m.attitude_error_max:.4g} rad,"
+              f" |e_v| <= {m.velocity_error_max:.4g}, formation {m.formation_error_max:.4g} m,"
+              f" centroid {m.centroid_error:.4g} m")
+    print(f"  peak |tau| per channel (max over agents): {np.max(s.tau_peak, axis=0).round(2).tolist()}")
+    print(f"  hysteresis switches per channel (sum over agents): {np.sum(s.switches, axis=0).tolist()}")
+    print(f"  written to {out}/ (trajectory.npz, trajectory.csv, summary.json)")
     return EXIT_OK
 
 
-#: Sweep points of the report (sigma of eq. (7), delta of eq. (9)).
-SIGMAS = (0.05, 0.15, 0.3, 0.45, 0.6, 0.8, 0.95)
-DELTAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8)
-
-
 def cmd_report(args):
-    from auvsym.reports import MARKER, check_out_dir, prepare_out_dir
-    from .scenario import load_scenario
-    scenario = load_scenario(args.scenario)
-    out = Path(args.out) if args.out else Path("auvsym-out") / scenario.name
-    if not check_out_dir(out):
-        raise UsageError(f"--out {str(out)!r}: exists and is not an auvsym report directory (no {MARKER}); "
-                         f"refusing to overwrite it")
-    with output_dir(out, "--out"):
-        prepare_out_dir(out)
-        return _report(args, scenario, out)
-
-
-def _report(args, scenario, out):
-    from auvsym.reports import build_report, delta_sweep, sigma_sweep
-    from auvsym.verification import theorem1, verify
-    start = time.perf_counter()
-    ledger = verify(scenario, samples=args.samples, seed=args.seed, progress=_progress)
-    _progress("compiling the controllers")
-    compiled = compiled_controllers(scenario, out / "simulation" / "controller")
-    sim = run_simulation(scenario, out / "simulation", controller="c", compiled=compiled)
-    _progress(f"sweeps ({len(SIGMAS)} sigma, {len(DELTAS)} delta points, 2 processes)")
-    per_agent = compiled[2]
-    sweeps = {"sigma": sigma_sweep(args.scenario, SIGMAS, args.sweep_duration, per_agent, _progress),
-              "delta": delta_sweep(args.scenario, DELTAS, args.sweep_duration, per_agent,
-                                   lambda s: theorem1(s).kappa, _progress),
-              "duration": args.sweep_duration,
-              "note": ("Each point is a simulation of the scenario with only sigma (first table) or delta "
-                       "(second) changed, the generated C in the loop; steady state is the last 10 % of the horizon.")}
-    index = build_report(scenario, ledger.to_json(), ledger.theorem, sim, sweeps, out, progress=_progress)
-    print(f"report written to {index} ({time.perf_counter() - start:.0f} s); "
-          f"verdicts: {len(ledger.failed)} corrected claim(s) fail ({', '.join(c.id for c in ledger.failed) or 'none'}), "
-          f"admissible: {ledger.admissible}")
-    return ledger.exit_code
+    res = app.report(args.scenario, out=args.out, samples=args.samples, seed=args.seed,
+                     sweep_duration=args.sweep_duration, progress=_Progress("simulating"), notify=_progress)
+    led = res.ledger
+    print(f"report written to {res.index} ({res.wall_time_s:.0f} s); verdicts: {len(led.failed)} corrected "
+          f"claim(s) fail ({', '.join(c.id for c in led.failed) or 'none'}), admissible: {led.admissible}")
+    return res.exit_code
 
 
 COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen,

@@ -181,7 +181,7 @@ def _check_dir(path, option):
 
 
 @contextlib.contextmanager
-def output_dir(path, option="--out"):
+def output_dir(path, option="output directory"):
     """Use `path` as an output directory, holding its lock.
 
     Creates the directory, checks that it is writable and takes an exclusive
@@ -191,7 +191,7 @@ def output_dir(path, option="--out"):
     Parameters
     ----------
     option : str
-        How the directory was given, for messages (``"--out"``).
+        How the directory is named in messages.
 
     Yields
     ------

@@ -17,6 +17,9 @@ At each control step ``t_k = k dt`` (zero-order hold):
 `auvsym.simulation`'s job.
 """
 
+import shutil
+import tempfile
+import weakref
 from pathlib import Path
 
 import casadi as ca
@@ -201,7 +204,7 @@ class FleetStep:
         plant_fn = self._compiled_part(ca.Function("plant_step", [xs, fs], [integ(x0=xs, p=fs)["xf"]]))
         return lambda x0, p: plant_fn(x0, p)
 
-    #: Directory of the JIT compiler's temporaries (set by `simulate`).
+    #: Directory of the compiled parts and their temporaries.
     jit_dir = None
 
     def _compiled_part(self, f):
@@ -209,8 +212,11 @@ class FleetStep:
         return compile_function(f, self._jit_dir()) if self.jit == "parts" else f
 
     def _jit_dir(self):
+        """Where compiled parts go: `jit_dir` if set (`simulate` sets one and
+        removes it), else a private directory removed with this object."""
         if self.jit_dir is None:
-            raise AuvsymError("FleetStep.jit_dir must name a directory for the compiled code")
+            self.jit_dir = tempfile.mkdtemp(prefix="auvsym-jit-")
+            weakref.finalize(self, shutil.rmtree, self.jit_dir, True)
         return self.jit_dir
 
     def chunk_runner(self, step, k, compiled=True):

@@ -55,7 +55,7 @@ def validate_prefix(prefix):
     if (not isinstance(prefix, str) or not re.fullmatch(r"[A-Za-z](?:[A-Za-z0-9]|_(?!_))*", prefix)
             or prefix.endswith("_") or prefix in _C_KEYWORDS or prefix in ("jac", "hess", "null")
             or keyword.iskeyword(prefix) or len(prefix) > 48):
-        raise CodegenError(f"--prefix {prefix!r}: must be a C identifier of at most 48 characters: a letter, "
+        raise CodegenError(f"prefix {prefix!r}: must be a C identifier of at most 48 characters: a letter, "
                            f"then letters, digits or single underscores (not ending in '_'), not a C keyword")
     return prefix
 
@@ -77,7 +77,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
         cannot be created or written.
     """
     if not (isinstance(agent, int) and 0 <= agent < scenario.n):
-        raise CodegenError(f"--agent {agent + 1 if isinstance(agent, int) else agent}: scenario "
+        raise CodegenError(f"agent {agent + 1 if isinstance(agent, int) else agent}: scenario "
                            f"{scenario.name!r} has agents 1..{scenario.n}")
     validate_prefix(prefix)
     gains = scenario.gains_vector()
@@ -88,7 +88,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
         if reason:  # a Scenario built in Python skips the file validation
             raise CodegenError(f"{what} name {name!r}: {reason}")
     out = Path(out_dir) if out_dir is not None else Path("auvsym-out") / scenario.name / "codegen"
-    with output_dir(out, "--out"):
+    with output_dir(out):
         return _generate(scenario, agent, out, prefix, gains)
 
 

@@ -89,7 +89,7 @@ def render(report, figure_paths):
         ["simulation", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["simulation"].items()))],
     ] + ([["disturbance", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["disturbance"].items()))]]
          if "disturbance" in sc else [])))
-    parts.append(_figure(r["figures"][0], figure_paths))
+    parts.append(_figure(r["figures"]["graph"], figure_paths))
 
     parts.append("<h2 id='verdicts'>Verdicts: the claims ledger</h2>")
     parts.append(f"<p>These are the verdicts of <code>auvsym verify {_e(sc['name'])}</code> (seed {fmt(led['seed'])}, "
@@ -127,11 +127,11 @@ def render(report, figure_paths):
                  f"integrator {_e(sim['integrator'])}, controller {_e(sim['controller'])} (jit {_e(sim['jit'])}), "
                  f"{fmt(sim['wall_time_s'])} s wall, {fmt(sim['saved_samples'])} saved samples; completed: "
                  f"{fmt(sim['completed'])}; steady-state window {fmt(sim['steady_state_window'])} s.</p>")
-    for f in r["figures"][1:5]:
+    for f in (r["figures"][k] for k in ("paths", "coordination", "position", "attitude")):
         parts.append(_figure(f, figure_paths))
 
     parts.append("<h2 id='bounds'>Bounds against simulation</h2>")
-    parts.append(_figure(r["figures"][5], figure_paths))
+    parts.append(_figure(r["figures"]["lyapunov"], figure_paths))
     parts.append(_table(["quantity", "Theorem 1 bound", "the paper's claim", "simulated (final)", "simulated (steady state)"],
                         [[_e(b["quantity"]), _e(fmt(b["bound"])), _e(fmt(b["paper_claim"])), _e(fmt(b["final"])),
                           _e(fmt(b["steady_state"]))] for b in r["bounds"]]))
@@ -145,13 +145,13 @@ def render(report, figure_paths):
     parts.append("<h2 id='sweeps'>Sweeps</h2>")
     sw = r["sweeps"]
     parts.append(f"<p>{_e(sw['note'])} Horizon {fmt(sw['duration'])} s each.</p>")
-    parts.append(_figure(r["figures"][6], figure_paths))
+    parts.append(_figure(r["figures"]["sigma_sweep"], figure_paths))
     parts.append(_table(["sigma", "steady max |e1| (m)", "steady max |e2| (rad)", "convergence time (s)", "switches",
                          "peak |tau|", "diverged at (s)"],
                         [[fmt(x["sigma"]), fmt(x["steady_position_error"]), fmt(x["steady_attitude_error"]),
                           fmt(x["convergence_time"]), fmt(x["switches"]), fmt(x["tau_peak"]), fmt(x["diverged_at"])]
                          for x in sw["sigma"]]))
-    parts.append(_figure(r["figures"][7], figure_paths))
+    parts.append(_figure(r["figures"]["delta_sweep"], figure_paths))
     parts.append(_table(["delta", "kappa", "switches", "steady max |e1| (m)", "steady max |e2| (rad)",
                          "convergence time (s)", "peak |tau|", "diverged at (s)"],
                         [[fmt(x["delta"]), fmt(x["kappa"]), fmt(x["switches"]), fmt(x["steady_position_error"]),
@@ -166,7 +166,7 @@ def render(report, figure_paths):
                         [[_e(c["channel"]), fmt(c["peak"]), fmt(c["agent"]), _e(c["vehicle"] or "-"), fmt(c["limit"]),
                           fmt(c["ratio"])] for c in pl["channels"]]))
     parts.append(f"<p>Peak surge speed {fmt(pl['peak_surge_speed'])} m/s against {fmt(pl['speed_limit'])} m/s.</p>")
-    parts.append(_figure(r["figures"][8], figure_paths))
+    parts.append(_figure(r["figures"]["forces"], figure_paths))
 
     parts.append("<h2 id='stamp'>Reproducibility</h2>")
     parts.append(_kv(r["stamp"]))

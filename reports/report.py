@@ -8,7 +8,6 @@ temporary name, so a run that fails leaves no page that looks complete.
 """
 
 import datetime
-import json
 import platform
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 import auvsym
-from auvsym.files import LOCK_NAME, atomic_write, json_text
+from auvsym.files import LOCK_NAME, atomic_write, json_text, plain
 
 from . import figures
 from .html import render
@@ -163,16 +162,15 @@ def _plausibility(scenario, data, summary):
             "speed_limit": min((v for v in speeds if v), default=None)}
 
 
-def build_report(scenario, ledger_json, theorem, sim, sweeps, out_dir, progress=None):
+def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
     """Write ``report.json``, the figures and ``index.html`` into `out_dir`.
 
     Parameters
     ----------
-    ledger_json : dict
-        ``Ledger.to_json()`` of the verify run (not recomputed).
-    theorem : verification.theorem.Theorem1
-        For the envelope of eq. (57).
-    sim : auvsym.simulation.SimulationResult
+    ledger : auvsym.verification.Ledger
+        The verify run (not recomputed); its Theorem 1 gives the envelope of
+        eq. (57).
+    sim : auvsym.summary.SimulationResult
     sweeps : dict
         ``{"sigma": rows, "delta": rows, "duration": s, "note": str}``.
 
@@ -183,24 +181,30 @@ def build_report(scenario, ledger_json, theorem, sim, sweeps, out_dir, progress=
     """
     out = Path(out_dir)
     say = progress or (lambda _: None)
-    data, summary = sim.data, sim.summary
+    data, summary, theorem = sim.data, sim.summary, ledger.theorem
     say("figures")
-    specs = [
-        ("fig_graph.png", "Communication graph", lambda p: figures.graph_figure(scenario, p)),
-        ("fig4_paths.png", "Fig. 4: paths and formation", lambda p: figures.paths_figure(scenario, data, p)),
-        ("fig5_coordination.png", "Fig. 5: coordination errors", lambda p: figures.coordination_figure(scenario, data, p)),
-        ("fig6_position_errors.png", "Fig. 6: position errors", lambda p: figures.position_error_figure(scenario, data, p)),
-        ("fig7_attitude_errors.png", "Fig. 7: attitude errors", lambda p: figures.attitude_error_figure(scenario, data, p)),
-        ("fig_V3_envelope.png", "V3 against eq. (57)", lambda p: figures.lyapunov_figure(theorem, data, p)),
-        ("fig_sweep_sigma.png", "sigma sweep", lambda p: figures.sigma_sweep_figure(sweeps["sigma"], theorem, p)),
-        ("fig_sweep_delta.png", "delta sweep", lambda p: figures.delta_sweep_figure(sweeps["delta"], p)),
-        ("fig_forces.png", "Commanded forces against capability", lambda p: figures.force_figure(scenario, data, p)),
-    ]
-    figs, paths = [], {}
-    for name, title, draw in specs:
+    specs = {  # id: (file, title, drawing)
+        "graph": ("fig_graph.png", "Communication graph", lambda p: figures.graph_figure(scenario, p)),
+        "paths": ("fig4_paths.png", "Fig. 4: paths and formation",
+                  lambda p: figures.paths_figure(scenario, data, p)),
+        "coordination": ("fig5_coordination.png", "Fig. 5: coordination errors",
+                         lambda p: figures.coordination_figure(scenario, data, p)),
+        "position": ("fig6_position_errors.png", "Fig. 6: position errors",
+                     lambda p: figures.position_error_figure(scenario, data, p)),
+        "attitude": ("fig7_attitude_errors.png", "Fig. 7: attitude errors",
+                     lambda p: figures.attitude_error_figure(scenario, data, p)),
+        "lyapunov": ("fig_V3_envelope.png", "V3 against eq. (57)", lambda p: figures.lyapunov_figure(theorem, data, p)),
+        "sigma_sweep": ("fig_sweep_sigma.png", "sigma sweep",
+                        lambda p: figures.sigma_sweep_figure(sweeps["sigma"], theorem, p)),
+        "delta_sweep": ("fig_sweep_delta.png", "delta sweep", lambda p: figures.delta_sweep_figure(sweeps["delta"], p)),
+        "forces": ("fig_forces.png", "Commanded forces against capability",
+                   lambda p: figures.force_figure(scenario, data, p)),
+    }
+    figs, paths = {}, {}
+    for fig_id, (name, title, draw) in specs.items():
         paths[name] = out / name
-        figs.append({"file": name, "title": title, "caption": draw(paths[name])})
-    led = ledger_json
+        figs[fig_id] = {"file": name, "title": title, "caption": draw(paths[name])}
+    led = plain(ledger.to_json())
     ss = summary.steady_state
     verdict = (f"Scenario {scenario.name}: eq. (28) is {'satisfied' if led['admissible'] else 'violated'} "
                f"(sigma = {led['sigma']:.6g}, sigma_max = {led['sigma_max']:.6g}); "
@@ -227,9 +231,8 @@ def build_report(scenario, ledger_json, theorem, sim, sweeps, out_dir, progress=
                   "scenario_digest": scenario.digest, "seed": led["seed"], "samples": led["samples"],
                   "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")},
     }
-    text = json_text(report, indent=1)
-    report = json.loads(text)
-    atomic_write(out / "report.json", text)
+    report = plain(report)  # the page is rendered from exactly what report.json holds
+    atomic_write(out / "report.json", json_text(report, indent=1))
     say("index.html")
     atomic_write(out / "index.html", render(report, paths))
     return out / "index.html"

@@ -1,11 +1,16 @@
-"""Parameter sweeps: a few short simulations in parallel processes."""
+"""Parameter sweeps: a few short simulations in parallel processes.
+
+Workers get the scenario itself (pickled), not its name: a scenario built or
+changed in Python is swept as it is. Each variant is a validated
+`Scenario.with_changes`.
+"""
 
 import concurrent.futures
 import multiprocessing
 
 import numpy as np
 
-from auvsym.scenario import InputQuantizer, MeasurementQuantizer, load_scenario
+from auvsym.scenario import InputQuantizer, MeasurementQuantizer
 
 __all__ = ["sigma_sweep", "delta_sweep", "convergence_time", "BAND"]
 
@@ -27,8 +32,8 @@ def _point(task):
     """Worker: one short simulation of a scenario variant (runs in a child process)."""
     import casadi as ca
     from auvsym.simulation import DivergenceError, simulate
-    source, kind, value, duration, agents_lib = task
-    sc = _variant(load_scenario(source), kind, value)
+    scenario, kind, value, duration, agents_lib = task
+    sc = _variant(scenario, kind, value)
     controllers = [ca.external(prefix, path) for prefix, path in agents_lib]
     libs = sorted({path for _, path in agents_lib})
     try:
@@ -63,15 +68,14 @@ def _run(tasks, progress, workers):
     return rows
 
 
-def sigma_sweep(source, sigmas, duration, agents_lib, progress=None, workers=2):
+def sigma_sweep(scenario, sigmas, duration, agents_lib, progress=None, workers=2):
     """Steady-state error and convergence time for each sigma (list of dicts)."""
-    return _run([(source, "sigma", float(s), duration, agents_lib) for s in sigmas], progress, workers)
+    return _run([(scenario, "sigma", float(s), duration, agents_lib) for s in sigmas], progress, workers)
 
 
-def delta_sweep(source, deltas, duration, agents_lib, kappa_of, progress=None, workers=2):
+def delta_sweep(scenario, deltas, duration, agents_lib, kappa_of, progress=None, workers=2):
     """Switch count, peak force and kappa (from ``kappa_of(scenario)``) for each delta."""
-    rows = _run([(source, "delta", float(d), duration, agents_lib) for d in deltas], progress, workers)
-    base = load_scenario(source)
+    rows = _run([(scenario, "delta", float(d), duration, agents_lib) for d in deltas], progress, workers)
     for row in rows:
-        row["kappa"] = float(kappa_of(_variant(base, "delta", row["delta"])))
+        row["kappa"] = float(kappa_of(_variant(scenario, "delta", row["delta"])))
     return rows

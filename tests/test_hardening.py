@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from auvsym.budget import LONG_RUN_S
-from auvsym.cli import compiled_controllers, main
+from auvsym.app import compile_controllers
+from auvsym.cli import main
 from auvsym.files import atomic_write, output_dir
 from auvsym.scenario import load_scenario, scenario_to_toml
 from auvsym.simulation import check_outputs, plan, simulate
@@ -157,9 +158,10 @@ def test_same_name_other_numbers_are_two_vehicles(tmp_path):
 @needs_cc
 def test_each_vehicle_gets_its_own_compiled_controller(tmp_path):
     sc = load_scenario(fleet(tmp_path, HEAVY, 0.05))
-    funcs, libs, _ = compiled_controllers(sc, tmp_path / "ctrl")
-    assert len(libs) == 2
-    c = simulate(sc, controllers=funcs, controller_label="c", libraries=libs, jit=False)
+    compiled = compile_controllers(sc, tmp_path / "ctrl")
+    assert len(compiled.libraries) == 2
+    c = simulate(sc, controllers=list(compiled.functions), controller_label="c",
+                 libraries=list(compiled.libraries), jit=False)
     ref = simulate(sc, jit=False)
     assert np.array_equal(c.data["tau"], ref.data["tau"])  # bit for bit, agent by agent
 
@@ -382,7 +384,7 @@ def test_unusable_out_exits_2(tmp_path, capsys, command, target):
     f.write_text("not a directory")
     out = f if target == "a file" else f / "sub"
     assert main([command, "paper", "--out", str(out)]) == 2
-    assert "--out" in one_error_line(capsys)
+    assert f"output directory {str(out)!r}" in one_error_line(capsys)
     assert f.read_text() == "not a directory"
 
 

@@ -76,7 +76,9 @@ def test_every_number_of_report_json_is_on_the_page(report_run):
 def test_every_figure_has_a_caption(report_run):
     _, out = report_run
     report = json.loads((out / "report.json").read_text())
-    for f in report["figures"]:
+    assert set(report["figures"]) == {"graph", "paths", "coordination", "position", "attitude", "lyapunov",
+                                      "sigma_sweep", "delta_sweep", "forces"}
+    for f in report["figures"].values():
         assert len(f["caption"]) > 60 and "Look at" in f["caption"], f["file"]
 
 
@@ -169,13 +171,13 @@ def test_a_diverging_sweep_point_is_a_result(short_paper, c_agents):
     from auvsym.reports.sweeps import _point
     bad = Path(short_paper).with_name("unstable.toml")
     bad.write_text(Path(short_paper).read_text().replace("dt = 1e-4", "dt = 2e-3"))
-    row = _point((str(bad), "sigma", 0.4, 2.0, c_agents))
+    from auvsym.scenario import load_scenario
+    row = _point((load_scenario(str(bad)), "sigma", 0.4, 2.0, c_agents))
     assert row["diverged_at"] is not None and 0 < row["diverged_at"] < 2.0
     assert row["steady_position_error"] is None
 
 
 @pytest.fixture(scope="module")
 def c_agents(tmp_path_factory):
-    from auvsym.cli import compiled_controllers
-    from auvsym.scenario import load_scenario
-    return compiled_controllers(load_scenario("paper"), tmp_path_factory.mktemp("ca"))[2]
+    from auvsym.app import compile_controllers
+    return compile_controllers("paper", tmp_path_factory.mktemp("ca")).per_agent

@@ -9,7 +9,8 @@ import pytest
 from scipy.linalg import expm
 
 from auvsym import cli
-from auvsym.cli import compiled_controllers, main
+from auvsym.app import compile_controllers
+from auvsym.cli import main
 from auvsym.closed_loop import FleetClosedLoop
 from auvsym.scenario import (Disturbance, InputQuantizer, MeasurementQuantizer, SimulationSettings,
                              load_scenario)
@@ -21,7 +22,8 @@ needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler"
 @pytest.fixture(scope="module")
 def c_controllers(tmp_path_factory):
     sc = load_scenario("paper")
-    return compiled_controllers(sc, tmp_path_factory.mktemp("ctrl"))
+    c = compile_controllers(sc, tmp_path_factory.mktemp("ctrl"))
+    return list(c.functions), list(c.libraries), c.per_agent
 
 
 def unquantized(sc, dt=1e-4):

@@ -1,0 +1,264 @@
+"""The application layer: what each command of ``auvsym`` does, as a library.
+
+The CLI, the benchmarks, the sweeps and notebooks call these functions; the
+CLI only parses arguments, calls them, prints and maps errors to exit codes.
+With ``auvsym/cli.py`` this is the only module of the core that ties the
+packages above it together (``auvsym.verification``, ``auvsym.codegen``,
+``auvsym.reports``); the rest of the core never imports them.
+
+Every function takes a `auvsym.scenario.Scenario` (or a built-in name or
+TOML path) and returns a typed result; files are written only where an
+output directory is given, under that directory's lock
+(`auvsym.files.output_dir`).
+"""
+
+import atexit
+import dataclasses
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+
+from .errors import AuvsymError
+from .files import output_dir
+from .scenario import Scenario, load_scenario
+from .simulation import DivergenceError, plan
+from .simulation import simulate as _simulate
+from .simulation_files import write_outputs
+
+__all__ = ["CompiledControllers", "CodegenResult", "ReportResult", "load", "default_out",
+           "compile_controllers", "simulate", "verify", "codegen", "report", "SIGMAS", "DELTAS"]
+
+#: Sweep points of the report (sigma of eq. (7), delta of eq. (9)).
+SIGMAS = (0.05, 0.15, 0.3, 0.45, 0.6, 0.8, 0.95)
+DELTAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8)
+
+
+@dataclasses.dataclass(frozen=True)
+class CompiledControllers:
+    """The agents' controllers as compiled C, loaded with ``casadi.external``."""
+
+    functions: tuple  #: one ca.Function per agent
+    libraries: tuple  #: the distinct shared libraries (paths)
+    per_agent: tuple  #: ``(prefix, library)`` per agent, to load them elsewhere
+
+
+@dataclasses.dataclass(frozen=True)
+class CodegenResult:
+    """What `codegen` wrote."""
+
+    generated: object  #: auvsym.codegen.GeneratedController
+    library: Path | None  #: the shared library, if compiled
+
+
+@dataclasses.dataclass(frozen=True)
+class ReportResult:
+    """What `report` wrote and found."""
+
+    index: Path  #: the page, ``index.html``
+    ledger: object  #: auvsym.verification.Ledger
+    simulation: object  #: auvsym.summary.SimulationResult
+    sweeps: dict  #: ``{"sigma": rows, "delta": rows, "duration": s, "note": str}``
+    wall_time_s: float
+
+    @property
+    def exit_code(self):
+        """The exit code of `auvsym report`: the ledger's (SPEC section 12)."""
+        return self.ledger.exit_code
+
+
+def load(scenario):
+    """A `Scenario` from a Scenario, a built-in name or a TOML path."""
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+
+
+def default_out(scenario, kind=None):
+    """``auvsym-out/<name>[/<kind>]``: the default output directory (a
+    scenario name is never a path: it matches the name grammar)."""
+    out = Path("auvsym-out") / load(scenario).name
+    return out / kind if kind else out
+
+
+_SCRATCH = []
+
+
+def _scratch_dir():
+    """A private directory for this process, removed at exit."""
+    if not _SCRATCH:
+        _SCRATCH.append(tempfile.mkdtemp(prefix="auvsym-"))
+        atexit.register(shutil.rmtree, _SCRATCH[0], True)
+    return Path(_SCRATCH[0])
+
+
+def compile_controllers(scenario, build_dir=None):
+    """Generate, compile and load the controller of each distinct vehicle.
+
+    One library per vehicle, identified by its content
+    (`auvsym.vehicle.Vehicle.digest`), never by its name: the directory is
+    named by the digest, since ``dlopen`` caches libraries by path.
+
+    Parameters
+    ----------
+    build_dir : str or pathlib.Path, optional
+        Where the code goes (default: a private directory of this process).
+
+    Returns
+    -------
+    CompiledControllers
+    """
+    from .codegen import compile_shared, generate
+    scenario = load(scenario)
+    build = Path(build_dir) if build_dir is not None else _scratch_dir() / "controllers"
+    functions, per_agent, libraries = [None] * scenario.n, [None] * scenario.n, []
+    for digest, (_, agents) in scenario.vehicles.items():
+        out = build / digest[:24]
+        with output_dir(out, "controller directory"):
+            gen = generate(scenario, agent=agents[0], out_dir=out)
+            so = str(compile_shared(gen))
+        f = ca.external(gen.prefix, so)
+        libraries.append(so)
+        for i in agents:
+            functions[i], per_agent[i] = f, (gen.prefix, so)
+    return CompiledControllers(tuple(functions), tuple(sorted(libraries)), tuple(per_agent))
+
+
+def simulate(scenario, out=None, controller="c", duration=None, dt=None, integrator=None,
+             save_every=None, jit=None, compiled=None, progress=None, notify=None):
+    """Simulate the fleet in closed loop (SPEC section 10).
+
+    Parameters
+    ----------
+    out : str or pathlib.Path, optional
+        Write ``trajectory.npz``, ``trajectory.csv`` and ``summary.json`` there
+        (holding its lock); by default nothing is written.
+    controller : {"c", "casadi"}
+        The generated C compiled and loaded with ``casadi.external``, or the
+        CasADi Function; the trajectories are bit for bit the same.
+    duration, dt, integrator, save_every, jit :
+        See `auvsym.simulation.simulate`.
+    compiled : CompiledControllers, optional
+        Controllers compiled before (``controller="c"`` only).
+    progress, notify : callable, optional
+        ``progress(fraction, t, wall)`` after each chunk, ``notify(text)`` at
+        each stage.
+
+    Returns
+    -------
+    auvsym.summary.SimulationResult
+
+    Raises
+    ------
+    auvsym.simulation.DivergenceError
+        With the partial result (also written to `out`).
+    """
+    scenario = load(scenario)
+    if controller not in ("c", "casadi"):
+        raise AuvsymError(f"controller {controller!r}: must be 'c' or 'casadi'")
+    plan(scenario, duration, dt, save_every, jit, compiled=controller == "c")  # refuse before any work
+    run = dict(controller_label=controller, duration=duration, dt=dt, integrator=integrator,
+               save_every=save_every, jit=jit, progress=progress, notify=notify)
+    if out is None:
+        return _simulate(scenario, **run, **_controllers(scenario, controller, compiled, None, notify))
+    with output_dir(out) as out:
+        (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
+        ctl = _controllers(scenario, controller, compiled, out / "controller", notify)
+        try:
+            result = _simulate(scenario, **run, **ctl)
+        except DivergenceError as exc:
+            write_outputs(exc.result, out)
+            raise
+        write_outputs(result, out)
+        return result
+
+
+def _controllers(scenario, controller, compiled, build_dir, notify):
+    if controller != "c":
+        return {"controllers": None, "libraries": None}
+    if compiled is None:
+        if notify:
+            notify("compiling the controllers")
+        compiled = compile_controllers(scenario, build_dir)
+    return {"controllers": list(compiled.functions), "libraries": list(compiled.libraries)}
+
+
+def verify(scenario, samples=10_000, seed=0, progress=None):
+    """The claims ledger of `scenario` (`auvsym.verification.verify`)."""
+    from .verification import verify as _verify
+    return _verify(load(scenario), samples=samples, seed=seed, progress=progress)
+
+
+def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=False):
+    """Write the controller of agent `agent` (0-based) as embedded C.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path, optional
+        Default `default_out(scenario, "codegen")`.
+    compile : bool
+        Also build the shared library and check it against the CasADi Function.
+
+    Returns
+    -------
+    CodegenResult
+    """
+    from .codegen import compile_shared, generate
+    scenario = load(scenario)
+    out = Path(out) if out is not None else default_out(scenario, "codegen")
+    with output_dir(out):  # held from generating to compiling
+        gen = generate(scenario, agent=agent, out_dir=out, prefix=prefix)
+        return CodegenResult(gen, compile_shared(gen) if compile else None)
+
+
+def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, progress=None, notify=None):
+    """The report: the ledger, the simulation with the C in the loop, the
+    bounds and the sigma and delta sweeps, as ``index.html``.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path, optional
+        Default `default_out(scenario)`; an existing directory must be a
+        report directory (or hold only ``simulation``/``codegen``).
+    progress, notify : callable, optional
+        As for `simulate`; `notify` also gets each stage of the report.
+
+    Returns
+    -------
+    ReportResult
+
+    Raises
+    ------
+    auvsym.errors.OutputError
+        `out` exists and is not a report directory.
+    """
+    from .errors import OutputError
+    from .reports import MARKER, check_out_dir, prepare_out_dir
+    scenario = load(scenario)
+    out = Path(out) if out is not None else default_out(scenario)
+    if not check_out_dir(out):
+        raise OutputError(f"output directory {str(out)!r}: exists and is not an auvsym report directory "
+                          f"(no {MARKER}); refusing to overwrite it")
+    with output_dir(out):
+        prepare_out_dir(out)
+        return _report(scenario, out, samples, seed, sweep_duration, progress, notify or (lambda _: None))
+
+
+def _report(scenario, out, samples, seed, sweep_duration, progress, say):
+    from .reports import build_report, delta_sweep, sigma_sweep
+    from .verification import theorem1
+    start = time.perf_counter()
+    ledger = verify(scenario, samples=samples, seed=seed, progress=say)
+    say("compiling the controllers")
+    compiled = compile_controllers(scenario, out / "simulation" / "controller")
+    sim = simulate(scenario, out / "simulation", compiled=compiled, progress=progress, notify=say)
+    say(f"sweeps ({len(SIGMAS)} sigma, {len(DELTAS)} delta points, 2 processes)")
+    sweeps = {"sigma": sigma_sweep(scenario, SIGMAS, sweep_duration, compiled.per_agent, say),
+              "delta": delta_sweep(scenario, DELTAS, sweep_duration, compiled.per_agent,
+                                   lambda s: theorem1(s).kappa, say),
+              "duration": sweep_duration,
+              "note": ("Each point is a simulation of the scenario with only sigma (first table) or delta "
+                       "(second) changed, the generated C in the loop; steady state is the last 10 % of the "
+                       "horizon.")}
+    index = build_report(scenario, ledger, sim, sweeps, out, progress=say)
+    return ReportResult(index, ledger, sim, sweeps, time.perf_counter() - start)
