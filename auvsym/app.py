@@ -26,7 +26,7 @@ from .files import output_dir
 from .scenario import Scenario, load_scenario
 from .simulation import DivergenceError, plan
 from .simulation import simulate as _simulate
-from .simulation_files import write_outputs
+from .simulation_files import invalidate, write_outputs
 
 __all__ = ["CompiledControllers", "CodegenResult", "ReportResult", "load", "default_out",
            "compile_controllers", "simulate", "verify", "codegen", "report", "SIGMAS", "DELTAS"]
@@ -162,7 +162,7 @@ def simulate(scenario, out=None, controller="c", duration=None, dt=None, integra
     if out is None:
         return _simulate(scenario, **run, **_controllers(scenario, controller, compiled, None, notify))
     with output_dir(out) as out:
-        (out / "summary.json").unlink(missing_ok=True)  # a complete result is marked by a new summary
+        invalidate(out)  # a complete result is marked by a new summary
         ctl = _controllers(scenario, controller, compiled, out / "controller", notify)
         try:
             result = _simulate(scenario, **run, **ctl)

@@ -7,7 +7,6 @@ traceback); 3 runtime failure; 128 + the signal on SIGINT / SIGTERM.
 """
 
 import argparse
-import json
 import os
 import signal
 import sys
@@ -157,7 +156,7 @@ def cmd_show(args):
     from .scenario import scenario_to_toml
     scenario = app.load(args.scenario)
     if args.json:
-        print(json.dumps(scenario.to_dict(), indent=2))
+        print(json_text(scenario.to_dict()), end="")
     else:
         print(scenario_to_toml(scenario), end="")
     return EXIT_OK
@@ -177,7 +176,7 @@ def cmd_codegen(args):
     res = app.codegen(scenario, agent=args.agent - 1, out=args.out, prefix=args.prefix, compile=args.compile)
     gen = res.generated
     if args.json:
-        print(json.dumps(gen.manifest, indent=2, sort_keys=True))
+        print(json_text(gen.manifest, sort_keys=True), end="")
         return EXIT_OK
     m = gen.manifest
     print(f"controller of agent {args.agent} ({m['vehicle']['name']}) of scenario {scenario.name}: "

@@ -28,7 +28,7 @@ import numpy as np
 from .errors import InadmissibleError
 from .kinematics import J, euler_T, euler_T_inv, rotation
 
-__all__ = ["X_STAR", "DELTA_MAX", "SOLVE_ITERATIONS", "INPUTS", "OUTPUTS",
+__all__ = ["X_STAR", "DELTA_MAX", "SOLVE_ITERATIONS", "GAINS", "GAIN", "INPUTS", "OUTPUTS",
            "control_law", "controller_function", "controller_symbols", "operation_count", "solve_tau",
            "check_delta"]
 
@@ -60,6 +60,10 @@ SOLVE_ITERATIONS = 3
 CUBIC_GUESS_DELTA = 0.4
 CUBIC_GUESS_WINDOW = 2.0
 
+#: The layout of the controller input ``gains`` (SPEC section 6): the one
+#: place that fixes its order. `GAIN` maps a name to its index.
+GAINS = ("k_e1", "k_e2", "k_ev", "epsilon", "delta", "tau_min")
+GAIN = {name: k for k, name in enumerate(GAINS)}
 #: (name, size, unit, meaning) of the controller inputs, SPEC section 6.
 INPUTS = (
     ("eta", 6, "m, rad", "own pose [x, y, z, phi, theta, psi] (NED, ZYX Euler)"),
@@ -69,7 +73,7 @@ INPUTS = (
     ("ref", 9, "m, m/s, m/s^2", "[eta1d, eta1d_dot, eta1d_ddot] (or observer estimates)"),
     ("att_ref", 9, "rad, rad/s, rad/s^2", "[eta2d, eta2d_dot, eta2d_ddot]"),
     ("offset", 3, "m", "formation offset d_i"),
-    ("gains", 6, "-", "[k_e1, k_e2, k_ev, epsilon, delta, tau_min]"),
+    ("gains", len(GAINS), "-", f"[{', '.join(GAINS)}]"),
 )
 #: (name, size, unit, meaning) of the controller outputs.
 OUTPUTS = (
@@ -218,7 +222,7 @@ def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offse
         side of eq. (49) before the ``delta`` term); no ``tau`` when
         `iterations` is None.
     """
-    k_e1, k_e2, k_ev, epsilon, delta, tau_min = (gains[i] for i in range(6))
+    k_e1, k_e2, k_ev, epsilon, delta, tau_min = (gains[GAIN[name]] for name in GAINS)
     eta1, eta2 = eta[0:3], eta[3:6]
     eta1d, eta1d_dot = ref[0:3], ref[3:6]
     eta2d, eta2d_dot = att_ref[0:3], att_ref[3:6]
@@ -267,7 +271,7 @@ def controller_function(vehicle, name="auvsym_controller"):
                            [n for n, *_ in INPUTS], ["A", "e_v", "alpha"])
     args = [ca.MX.sym(n, size) for n, size, _, _ in INPUTS]
     A, e_v, alpha = explicit(*args)
-    tau = solve_tau(A, e_v, args[7][3], args[7][4])
+    tau = solve_tau(A, e_v, args[7][GAIN["epsilon"]], args[7][GAIN["delta"]])
     return ca.Function(name, args, [tau, e_v, alpha], [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
 
 

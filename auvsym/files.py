@@ -32,7 +32,7 @@ import numpy as np
 from .errors import AuvsymRuntimeError, OutputError
 
 __all__ = ["INPUT_MAX_BYTES", "LOCK_NAME", "read_input", "atomic_write", "output_dir",
-           "sha256_file", "json_text", "plain"]
+           "sha256_file", "json_text", "plain", "digest"]
 
 #: Largest scenario or vehicle file read, in bytes.
 INPUT_MAX_BYTES = 4 * 1024 * 1024
@@ -261,6 +261,13 @@ def plain(obj):
     if obj is None or isinstance(obj, str):
         return obj
     return str(obj)
+
+
+def digest(obj):
+    """SHA-256 (hex) of the canonical JSON of `obj` (sorted keys, no spaces):
+    the content identity of scenarios and vehicles."""
+    blob = json.dumps(plain(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(blob.encode()).hexdigest()
 
 
 def json_text(obj, indent=2, sort_keys=False):

@@ -9,7 +9,6 @@ whitelist parser of `auvsym.reference`, never evaluated.
 
 import dataclasses
 import functools
-import hashlib
 import json
 import os
 import tomllib
@@ -18,8 +17,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .control_law import DELTA_MAX
+from .control_law import DELTA_MAX, GAINS
 from .errors import AuvsymError, ExpressionError, GraphError, ScenarioError
+from .files import digest as content_digest
 from .files import read_input
 from .graph import Graph
 from .integrators import INTEGRATORS
@@ -145,9 +145,11 @@ class Scenario:
         return self.input.u_min if self.input.kind == "hysteresis" else 0.0
 
     def gains_vector(self):
-        """Controller input ``gains = [k_e1, k_e2, k_ev, epsilon, delta, tau_min]``."""
+        """Controller input ``gains``, in the layout `auvsym.control_law.GAINS`."""
         g = self.gains
-        return np.array([g.k_e1, g.k_e2, g.k_ev, g.epsilon, self.delta, self.tau_min])
+        values = {"k_e1": g.k_e1, "k_e2": g.k_e2, "k_ev": g.k_ev, "epsilon": g.epsilon,
+                  "delta": self.delta, "tau_min": self.tau_min}
+        return np.array([values[name] for name in GAINS])
 
     def with_changes(self, **fields):
         """A validated copy with some fields replaced (e.g. ``measurement=...``).
@@ -195,8 +197,7 @@ class Scenario:
         d = self.to_dict()
         for agent, a in zip(d["agent"], self.agents):
             agent["vehicle"] = a.model.digest
-        blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()
+        return content_digest(d)
 
     @property
     def vehicles(self):

@@ -10,10 +10,16 @@ import numpy as np
 
 from .files import atomic_write, json_text, sha256_file
 
-__all__ = ["OUTPUT_FILES", "write_outputs", "check_outputs"]
+__all__ = ["OUTPUT_FILES", "invalidate", "write_outputs", "check_outputs"]
 
 #: The files a run writes before ``summary.json``, whose digests it records.
 OUTPUT_FILES = ("trajectory.npz", "trajectory.csv")
+
+
+def invalidate(out_dir):
+    """Remove a previous run's ``summary.json``: from now on the directory
+    holds no result posing as complete, until `write_outputs` finishes."""
+    (Path(out_dir) / "summary.json").unlink(missing_ok=True)
 
 
 def write_outputs(result, out_dir):
@@ -31,7 +37,7 @@ def write_outputs(result, out_dir):
         Writing failed (disk full, read-only directory); no summary is left.
     """
     out = Path(out_dir)
-    (out / "summary.json").unlink(missing_ok=True)  # it must never describe the new files
+    invalidate(out)  # the old summary must never describe the new files
     data = result.data
     atomic_write(out / "trajectory.npz", lambda f: np.savez_compressed(f, **data))
     cols, blocks = ["t"], [data["t"][:, None]]

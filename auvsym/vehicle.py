@@ -16,8 +16,6 @@ Vehicles are TOML data files; ``remus100`` is built in.
 
 import dataclasses
 import functools
-import hashlib
-import json
 import os
 from pathlib import Path
 
@@ -25,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import VehicleError
+from .files import digest as content_digest
 from .files import read_input
 from .kinematics import J, rotation, skew
 from .validation import TableReader, check_name
@@ -75,8 +74,7 @@ class Vehicle:
         caches, verification and reports."""
         numbers = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.compare}
         numbers["limits"] = dataclasses.asdict(self.limits) if self.limits else None
-        blob = json.dumps(numbers, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()
+        return content_digest(numbers)
 
     @property
     def label(self):

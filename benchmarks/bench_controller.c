@@ -56,12 +56,12 @@ static void varied_inputs(auvsym_controller_input* in) {
         fill(in[k].att_ref, 9, 1.0);
         in[k].att_ref[1] = uniform(-1.4, 1.4);
         fill(in[k].offset, 3, 10.0);
-        in[k].gains[0] = uniform(0.1, 2.0);
-        in[k].gains[1] = uniform(0.1, 2.0);
-        in[k].gains[2] = uniform(1.0, 2000.0);
-        in[k].gains[3] = uniform(0.01, 1.0);
-        in[k].gains[4] = uniform(0.0, 0.8335);
-        in[k].gains[5] = uniform(0.0, 0.1);
+        in[k].gains[AUVSYM_CONTROLLER_GAIN_K_E1] = uniform(0.1, 2.0);
+        in[k].gains[AUVSYM_CONTROLLER_GAIN_K_E2] = uniform(0.1, 2.0);
+        in[k].gains[AUVSYM_CONTROLLER_GAIN_K_EV] = uniform(1.0, 2000.0);
+        in[k].gains[AUVSYM_CONTROLLER_GAIN_EPSILON] = uniform(0.01, 1.0);
+        in[k].gains[AUVSYM_CONTROLLER_GAIN_DELTA] = uniform(0.0, 0.8335);
+        in[k].gains[AUVSYM_CONTROLLER_GAIN_TAU_MIN] = uniform(0.0, 0.1);
     }
 }
 

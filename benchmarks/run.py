@@ -5,7 +5,6 @@ import datetime
 import json
 import os
 import platform
-import shutil
 import statistics
 import subprocess
 import sys
@@ -18,6 +17,8 @@ import numpy as np
 
 import auvsym
 from auvsym.closed_loop import FleetClosedLoop
+from auvsym.files import atomic_write, json_text
+from auvsym.toolchain import GENERATED_C_FLAGS, run_compiler
 from auvsym.control_law import controller_function
 from auvsym.scenario import load_scenario
 from auvsym.fleet_step import FleetStep
@@ -61,9 +62,8 @@ def controller_figures(work, quick):
     so = compile_shared(gen)
     t_compile = time.perf_counter() - t0
     exe = work / "bench_controller"
-    subprocess.run([shutil.which("cc"), "-std=c99", "-O2", "-ffp-contract=off", f"-I{gen.out_dir}",
-                    str(HERE / "bench_controller.c"), str(gen.files["api_c"]), str(gen.files["c"]),
-                    "-o", str(exe), "-lm"], check=True, capture_output=True)
+    run_compiler([*GENERATED_C_FLAGS, f"-I{gen.out_dir}", str(HERE / "bench_controller.c"),
+                  str(gen.files["api_c"]), str(gen.files["c"]), "-o", str(exe), "-lm"])
     args = [np.array([10, -12, 10, 0.1, 0.2, 0.3]), np.array([0.5, 0.1, 0.1, 0.01, 0.02, 0.03]),
             np.array([0.1, 0.2, 0.3]), np.zeros(3), np.array([0, 0, 0, 1, 0, 0.05, 0, 0, 0.0]),
             np.array([0, 0, 0.1, 0, 0, 0.025, 0, 0, 0.0]), np.array([10, 10, 0.0]), sc.gains_vector()]
@@ -311,9 +311,7 @@ def run(quick=False):
         "versions": {"auvsym": auvsym.__version__, "casadi": ca.__version__, "numpy": np.__version__},
         "figures": figs,
     }
-    tmp = RESULTS.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=1) + "\n")
-    os.replace(tmp, RESULTS)
+    atomic_write(RESULTS, json_text(result, indent=1))
     print(table(result))
     return result
 

@@ -2,7 +2,6 @@
 
 import dataclasses
 import hashlib
-import json
 import keyword
 import os
 import re
@@ -13,10 +12,10 @@ import casadi as ca
 import numpy as np
 
 import auvsym
-from auvsym.control_law import (DELTA_MAX, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
+from auvsym.control_law import (DELTA_MAX, GAIN, GAINS, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
                                  operation_count)
 from auvsym.errors import AuvsymError
-from auvsym.files import atomic_write, output_dir
+from auvsym.files import atomic_write, json_text, output_dir
 from auvsym.kinematics import PITCH_LIMIT
 from auvsym.toolchain import C_FLAGS, GENERATED_C_FLAGS, CompilerError, find_compiler, run_compiler
 from auvsym.validation import c_comment_text, check_name
@@ -114,13 +113,15 @@ def _generate(scenario, agent, out, prefix, gains):
         "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in gains),
         "STACK_BYTES": str(8 * _stack_doubles(texts[f"{prefix}.c"]) + 8 * (f.sz_w() + 1)),
         "OPERATIONS": str(operations), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
+        "GAINS": " ".join(GAINS), "N_GAINS": str(len(GAINS)),
+        "GAIN_INDEX": "\n".join(f"#define {prefix.upper()}_GAIN_{name.upper()} {k}" for k, name in enumerate(GAINS)),
     }
     for template, name in (("api.h", f"{prefix}_api.h"), ("api.c", f"{prefix}_api.c"),
                            ("testbench.c", f"{prefix}_testbench.c"), ("Makefile", "Makefile")):
         texts[name] = _fill((_TEMPLATES / template).read_text(), subst)
 
     manifest = _manifest(scenario, agent, vehicle, f, operations, prefix, texts)
-    texts["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
+    texts["manifest.json"] = json_text(manifest, sort_keys=True)
     files = {}
     for name, text in texts.items():  # manifest.json is last: dicts keep insertion order
         files[name] = atomic_write(out / name, text)
@@ -157,7 +158,7 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
         "inputs": io(INPUTS), "outputs": io(OUTPUTS),
         "scenario": {"name": scenario.name, "digest": scenario.digest, "agent": agent + 1,
                      "offset": list(scenario.agents[agent].offset),
-                     "gains": dict(zip(["k_e1", "k_e2", "k_ev", "epsilon", "delta", "tau_min"],
+                     "gains": dict(zip(GAINS,
                                        [float(g) for g in scenario.gains_vector()]))},
         "vehicle": {"name": vehicle.name, "digest": vehicle.digest, "mass": vehicle.mass,
                     "M_diag": np.diag(vehicle.M).tolist()},
@@ -201,7 +202,7 @@ def compile_shared(gen, check=True):
         args = [rng.normal(size=ext.size1_in(k)) for k in range(ext.n_in())]
         args[0][4] = 0.3  # a valid pitch
         args[7] = np.abs(args[7]) + 0.1
-        args[7][4] = 0.2
+        args[7][GAIN["delta"]] = 0.2
         for a, b in zip(ext(*args), gen.function(*args)):
             if np.abs(np.array(a) - np.array(b)).max() > 1e-12 * (1 + np.abs(np.array(b)).max()):
                 raise CompilerError(f"{so}: casadi.external disagrees with the CasADi Function")

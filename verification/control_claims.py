@@ -5,7 +5,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from auvsym.control_law import (DELTA_MAX, SOLVE_ITERATIONS, X_STAR, control_law, controller_symbols,
+from auvsym.control_law import (DELTA_MAX, GAIN, SOLVE_ITERATIONS, X_STAR, control_law, controller_symbols,
                                 solve_tau)
 
 from .results import CheckResult
@@ -108,7 +108,7 @@ def check_tau_residual(scenario, rng, samples, iterations=None):
     gains = np.repeat(scenario.gains_vector()[:, None], n, axis=1)
     args = [eta, spread(6, 10.0), spread(3), spread(3), spread(9), att, spread(3), gains]
     tau, e_v, A = (np.array(o) for o in f.map(n)(*args))
-    eps, delta = gains[3], gains[4]
+    eps, delta = gains[GAIN["epsilon"]], gains[GAIN["delta"]]
     lhs = tau * (1 + delta * np.tanh(e_v * tau / eps))
     rel = np.abs(lhs - A) / np.maximum(np.abs(A), 1e-300)
 

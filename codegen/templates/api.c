@@ -8,7 +8,7 @@
 #define PITCH_LIMIT @PITCH_LIMIT@
 #define DELTA_MAX @DELTA_MAX@
 
-const double @PREFIX@_scenario_gains[6] = {@SCENARIO_GAINS@};
+const double @PREFIX@_scenario_gains[@N_GAINS@] = {@SCENARIO_GAINS@};
 
 static int all_finite(const double* x, int n) {
     int i;
@@ -44,8 +44,9 @@ int @PREFIX@_eval(const @PREFIX@_input* in, @PREFIX@_output* out) {
         return @GUARD@_E_PITCH;
     }
     g = in->gains;
-    if (!(g[0] > 0.0 && g[1] > 0.0 && g[2] > 0.0 && g[3] > 0.0 && g[4] >= 0.0 && g[4] < DELTA_MAX
-          && g[5] >= 0.0)) {
+    if (!(g[@GUARD@_GAIN_K_E1] > 0.0 && g[@GUARD@_GAIN_K_E2] > 0.0 && g[@GUARD@_GAIN_K_EV] > 0.0
+          && g[@GUARD@_GAIN_EPSILON] > 0.0 && g[@GUARD@_GAIN_DELTA] >= 0.0 && g[@GUARD@_GAIN_DELTA] < DELTA_MAX
+          && g[@GUARD@_GAIN_TAU_MIN] >= 0.0)) {
         return @GUARD@_E_GAINS;
     }
     arg[0] = in->eta;

@@ -10,7 +10,7 @@
  * argument-dependent paths inside libm's tanh, exp and log.
  *
  * Units: SI and radians. eta = [x y z phi theta psi] (NED, ZYX Euler angles),
- * nu = [u v w p q r] (body frame). gains = [k_e1 k_e2 k_ev epsilon delta tau_min].
+ * nu = [u v w p q r] (body frame). gains = [@GAINS@].
  */
 #ifndef @GUARD@_API_H
 #define @GUARD@_API_H
@@ -18,6 +18,9 @@
 #ifdef __cplusplus
 extern "C" {
 #endif
+
+/* Index of each gain in @PREFIX@_input.gains. */
+@GAIN_INDEX@
 
 /* Status codes of @PREFIX@_eval(). */
 #define @GUARD@_OK 0                /* outputs valid */
@@ -37,7 +40,7 @@ typedef struct {
     double ref[9];            /* [eta1d, eta1d_dot, eta1d_ddot] [m, m/s, m/s^2] */
     double att_ref[9];        /* [eta2d, eta2d_dot, eta2d_ddot] [rad, rad/s, rad/s^2] */
     double offset[3];         /* formation offset d_i [m] */
-    double gains[6];          /* [k_e1, k_e2, k_ev, epsilon, delta, tau_min] */
+    double gains[@N_GAINS@];          /* [@GAINS@], indices below */
 } @PREFIX@_input;
 
 /* Outputs. tau goes to the actuators' hysteresis quantizer (eq. 9). */
@@ -48,7 +51,7 @@ typedef struct {
 } @PREFIX@_output;
 
 /* The gains of scenario @SCENARIO@, ready to copy into @PREFIX@_input.gains. */
-extern const double @PREFIX@_scenario_gains[6];
+extern const double @PREFIX@_scenario_gains[@N_GAINS@];
 
 /* Evaluate the controller. Returns @GUARD@_OK or an error status; on error
  * *out is left untouched except for @GUARD@_E_NONFINITE_OUTPUT. */
