@@ -1,0 +1,25 @@
+"""The documentation's examples run: every ``python`` block of the README and
+of docs/api.md, in a fresh working directory."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+BLOCKS = [(doc, k, code) for doc in ("README.md", "docs/api.md")
+          for k, code in enumerate(re.findall(r"```python\n(.*?)```", (ROOT / doc).read_text(), re.S))]
+
+
+def test_the_readme_has_a_python_example():
+    assert any(doc == "README.md" for doc, _, _ in BLOCKS)
+
+
+@pytest.mark.parametrize("doc,k,code", BLOCKS, ids=[f"{d}[{k}]" for d, k, _ in BLOCKS])
+def test_example_runs(tmp_path, monkeypatch, capsys, doc, k, code):
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, f"{doc} block {k}", "exec"), {"__name__": "__example__"})
+    assert capsys.readouterr().out.strip()  # it shows its results
+    if doc == "README.md":
+        summary = tmp_path / "out" / "simulation" / "summary.json"
+        assert summary.exists() and (tmp_path / "out" / "report" / "index.html").exists()
