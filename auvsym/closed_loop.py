@@ -23,7 +23,13 @@ from .control_law import controller_function
 from .kinematics import J, rotation
 from .quantizers import log_quantize
 
-__all__ = ["FleetClosedLoop"]
+__all__ = ["FleetClosedLoop", "per_agent"]
+
+
+def per_agent(v, size, n):
+    """The `n` consecutive blocks of `size` entries of a stacked fleet vector:
+    ``[v[0:size], v[size:2 size], ...]`` (agent after agent)."""
+    return [v[size * i:size * (i + 1)] for i in range(n)]
 
 
 class FleetClosedLoop:
@@ -67,7 +73,7 @@ class FleetClosedLoop:
     # ----- structure ---------------------------------------------------------
     def split(self, x):
         """``[(eta_i, nu_i), ...]`` views of a fleet state."""
-        return [(x[12 * i:12 * i + 6], x[12 * i + 6:12 * i + 12]) for i in range(self.n)]
+        return [(xi[0:6], xi[6:12]) for xi in per_agent(x, 12, self.n)]
 
     def reference(self, t):
         """``(ref, att_ref)`` at time ``t`` (9 each)."""
@@ -188,7 +194,7 @@ class FleetClosedLoop:
             Applied generalized force per agent (``q(tau)`` + disturbance).
         """
         if not isinstance(force, list):
-            force = [force[6 * i:6 * i + 6] for i in range(self.n)]
+            force = per_agent(force, 6, self.n)
         out = []
         for (eta, nu), agent, f in zip(self.split(x), self.scenario.agents, force):
             out += [ca.mtimes(J(eta), nu), agent.model.nu_dot(eta, nu, f)]
@@ -220,7 +226,7 @@ class FleetClosedLoop:
         ref, att = self.reference(t)
         eta = [ca.vertcat(ref[0:3] + self.offsets[i] + e1[3 * i:3 * i + 3], att[0:3] + e2[3 * i:3 * i + 3])
                for i in range(self.n)]
-        e1_list = [e1[3 * i:3 * i + 3] for i in range(self.n)]
+        e1_list = per_agent(e1, 3, self.n)
         # alpha does not depend on nu: evaluate it with nu = 0
         x0 = ca.vertcat(*[ca.vertcat(eta[i], ca.SX.zeros(6)) for i in range(self.n)])
         # consensus rate of the unquantized loop needs e1_dot, which needs nu:

@@ -25,7 +25,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .closed_loop import FleetClosedLoop
+from .closed_loop import FleetClosedLoop, per_agent
 from .errors import AuvsymError
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
 from .observers import ObserverNetwork
@@ -113,22 +113,20 @@ class FleetStep:
         c_all, cr_all, refs_all, att_z, obs_n = measure(xz, tz, z[S["obs"]], w[6 * n:])
         gains = ca.DM(sc.gains_vector())
         taus, evs = [], []
-        for i, f in enumerate(self.loop.controllers):
-            eta_i, nu_i = xz[12 * i:12 * i + 6], xz[12 * i + 6:12 * i + 12]
-            tau_i, ev_i, _ = f(eta_i, nu_i, c_all[3 * i:3 * i + 3], cr_all[3 * i:3 * i + 3],
-                               refs_all[9 * i:9 * i + 9], att_z, ca.DM(sc.agents[i].offset), gains)
+        inputs = zip(self.loop.controllers, self.loop.split(xz), per_agent(c_all, 3, n), per_agent(cr_all, 3, n),
+                     per_agent(refs_all, 9, n), sc.agents)
+        for f, (eta_i, nu_i), c_i, cr_i, ref_i, agent in inputs:
+            tau_i, ev_i, _ = f(eta_i, nu_i, c_i, cr_i, ref_i, att_z, ca.DM(agent.offset), gains)
             taus.append(tau_i)
             evs.append(ev_i)
         acc_z = ca.vertcat(z[S["tau_peak"]], z[S["switches"]], z[S["ss"]])
         force_z, q_z, acc_next, scalars, e1_z, e2_z = actuate(xz, tz, ca.vertcat(*taus), ca.vertcat(*evs),
                                                              z[S["q"]], w[0:6 * n], acc_z)
         z_next = ca.vertcat(plant(xz, force_z), q_z, obs_n, kz + 1, acc_next)
-        parts = {"eta": [xz[12 * i:12 * i + 6] for i in range(n)],
-                 "nu": [xz[12 * i + 6:12 * i + 12] for i in range(n)],
-                 "tau": taus, "q_tau": [q_z[6 * i:6 * i + 6] for i in range(n)],
-                 "e1": [e1_z[3 * i:3 * i + 3] for i in range(n)],
-                 "e2": [e2_z[3 * i:3 * i + 3] for i in range(n)], "e_v": evs,
-                 "estimate": [refs_all[9 * i:9 * i + 9] for i in range(n)]}
+        states = self.loop.split(xz)
+        parts = {"eta": [eta for eta, _ in states], "nu": [nu for _, nu in states],
+                 "tau": taus, "q_tau": per_agent(q_z, 6, n), "e1": per_agent(e1_z, 3, n),
+                 "e2": per_agent(e2_z, 3, n), "e_v": evs, "estimate": per_agent(refs_all, 9, n)}
         record = ca.vertcat(tz, *[ca.vertcat(*parts[name]) for name, _ in self.record_fields], scalars)
         return ca.Function("fleet_step", [z, w], [z_next, record], ["z", "w"], ["z_next", "record"])
 
@@ -171,11 +169,11 @@ class FleetStep:
             force = force + ca.repmat(ca.DM(sc.disturbance.force), n, 1)
         tau_peak = ca.fmax(acc[0:6 * n], ca.fabs(tau))
         switches = acc[6 * n:12 * n] + (q != q_prev)
-        V = loop.lyapunov(e1, e2, [e_v[6 * i:6 * i + 6] for i in range(n)])
+        V = loop.lyapunov(e1, e2, per_agent(e_v, 6, n))
         metrics = ca.vertcat(
             ca.mmax(ca.vertcat(*[ca.norm_2(e) for e in e1])),
             ca.mmax(ca.vertcat(*[ca.norm_2(e) for e in e2])),
-            ca.mmax(ca.vertcat(*[ca.norm_2(e_v[6 * i:6 * i + 6]) for i in range(n)])),
+            ca.mmax(ca.vertcat(*[ca.norm_2(e) for e in per_agent(e_v, 6, n)])),
             ca.mmax(ca.vertcat(*[ca.norm_2(e1[i] - e1[j]) for i in range(n) for j in range(i + 1, n)]))
             if n > 1 else ca.SX(0),
             ca.norm_2(sum(e1, ca.SX.zeros(3)) / n))
