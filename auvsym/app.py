@@ -96,8 +96,9 @@ def compile_controllers(scenario, build_dir=None):
     """Generate, compile and load the controller of each distinct vehicle.
 
     One library per vehicle, identified by its content
-    (`auvsym.vehicle.Vehicle.digest`), never by its name: the directory is
-    named by the digest, since ``dlopen`` caches libraries by path.
+    (`auvsym.vehicle.Vehicle.digest`), never by its name: the directory and
+    the C symbol are named by the digest, since ``dlopen`` caches libraries
+    by path and a linker binds one symbol name to one library.
 
     Parameters
     ----------
@@ -115,7 +116,9 @@ def compile_controllers(scenario, build_dir=None):
     for digest, (_, agents) in scenario.vehicles.items():
         out = build / digest[:24]
         with output_dir(out, "controller directory"):
-            gen = generate(scenario, agent=agents[0], out_dir=out)
+            # one C symbol per vehicle: a chunk compiled against several libraries
+            # would otherwise bind every agent to the first library's controller
+            gen = generate(scenario, agent=agents[0], out_dir=out, prefix=f"auvsym_controller_{digest[:12]}")
             so = str(compile_shared(gen))
         f = ca.external(gen.prefix, so)
         libraries.append(so)

@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import FleetClosedLoop, per_agent
+from .kinematics import J, rotation
 from .errors import AuvsymError
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
 from .observers import ObserverNetwork
@@ -251,3 +252,210 @@ class FleetStep:
             out[name] = records[k]
             k += 1
         return out
+
+
+#: Largest fleet whose pairwise formation error (eq. 4) is evaluated at every
+#: step; beyond it (n (n - 1) / 2 pairs a step) it is evaluated on the saved
+#: samples only (`MappedFleetStep.formation_every_step`).
+PAIRWISE_MAX = 64
+
+
+class MappedFleetStep(FleetStep):
+    """The same step as `FleetStep`, built from per-agent and per-edge SX
+    Functions applied with ``map(..., "serial")``.
+
+    Same state, inputs and records, and bit for bit the same arithmetic
+    (every sum taken in the same order), but the generated code is a loop:
+    its size and compile time do not grow with the fleet. Only the graph's
+    own data (edge index lists, the sparse incidence) grows with it. Agents
+    are grouped by vehicle content; each group's controller and plant are
+    mapped over its agents. Observers must be ``"exact"`` (the distributed
+    observers use `FleetStep`).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self.distributed:
+            raise AuvsymError("MappedFleetStep needs observer.mode = 'exact' (use FleetStep)")
+        if self.jit != "off":  # the whole chunk is compiled, with or without C controllers
+            self.jit = "chunk" if self.integrator in FIXED_STEP else "off"
+        g = self.scenario.graph
+        # directed edges in the monolithic order: agent after agent, its neighbours in order
+        self.edges = [(i, j, a) for i in range(self.n) for j, a in g.neighbors(i)]
+        self.formation_every_step = self.n <= PAIRWISE_MAX
+
+    # ----- per-agent and per-edge Functions ---------------------------------------
+    def _agent_errors(self):
+        """``errors(x_i, ref, att, d_i) -> (e1_i, e2_i, e1_dot_i)``, eqs. (12)-(13)."""
+        x, d = ca.SX.sym("x", 12), ca.SX.sym("d", 3)
+        ref, att = ca.SX.sym("ref", 9), ca.SX.sym("att", 9)
+        eta, nu = x[0:6], x[6:12]
+        e1 = eta[0:3] - ref[0:3] - d
+        e2 = eta[3:6] - att[0:3]
+        e1_dot = ca.mtimes(rotation(eta[3:6]), nu[0:3]) - ref[3:6]
+        return ca.Function("agent_errors", [x, ref, att, d], [e1, e2, e1_dot])
+
+    def _edge(self):
+        """``edge(e1_i, e1_j, w, e1dot_i, e1dot_j, a) -> (a Q(e1_i - e1_j + w), a (e1dot_i - e1dot_j))``
+        for one directed edge (eq. 23)."""
+        loop = self.loop
+        ei, ej, w, di, dj = (ca.SX.sym(s, 3) for s in ("ei", "ej", "w", "di", "dj"))
+        a = ca.SX.sym("a")
+        term = a * loop.quantize(ei - ej + w)
+        rate = a * (di - dj) if not loop.quantized else ca.SX.zeros(3)
+        return ca.Function("edge", [ei, ej, w, di, dj, a], [term, rate])
+
+    def _actuation(self):
+        """``actuation(tau_i, q_prev_i, wf_i, peak_i, sw_i) -> (force_i, q_i, peak_i, sw_i)``."""
+        sc = self.scenario
+        tau, q_prev, wf, peak, sw = (ca.SX.sym(s, 6) for s in ("tau", "q_prev", "wf", "peak", "sw"))
+        inp = sc.input
+        q = hysteresis_step(tau, q_prev, inp.delta, inp.u_min) if inp.kind == "hysteresis" else tau
+        force = q + wf
+        if sc.disturbance is not None:
+            force = force + ca.DM(sc.disturbance.force)
+        return ca.Function("actuation", [tau, q_prev, wf, peak, sw],
+                           [force, q, ca.fmax(peak, ca.fabs(tau)), sw + (q != q_prev)])
+
+    def _agent_plant(self, vehicle):
+        """One agent's plant over one period: ``plant(x_i, force_i) -> x_i_next``."""
+        xs, fs = ca.SX.sym("xs", 12), ca.SX.sym("fs", 6)
+        opts = dict(INTEGRATOR_OPTIONS[self.integrator], simplify=True)
+        integ = ca.integrator("agent_plant", self.integrator, {"x": xs, "p": fs, "ode": self._agent_rhs(vehicle)(xs, fs)},
+                              0.0, self.dt, opts).expand()
+        return ca.Function("agent_plant", [xs, fs], [integ(x0=xs, p=fs)["xf"]])
+
+    def _agent_rhs(self, vehicle):
+        """One agent's plant right-hand side, eqs. (1) and (3): ``rhs(x_i, force_i) -> x_i_dot``."""
+        xs, fs = ca.SX.sym("xs", 12), ca.SX.sym("fs", 6)
+        eta, nu = xs[0:6], xs[6:12]
+        return ca.Function("agent_rhs", [xs, fs], [ca.vertcat(ca.mtimes(J(eta), nu), vehicle.nu_dot(eta, nu, fs))])
+
+    def _plant_all(self, X, Force):
+        """The fleet's states after one period, (12, n). Fixed-step plugins step
+        each agent (the same arithmetic as one fleet step: the agents are
+        decoupled); adaptive ones integrate the fleet at once, as their error
+        control is over the whole state."""
+        if self.integrator in FIXED_STEP:
+            return self._group_apply(self._agent_plant, [X, Force])[0]
+        xs, fs = ca.MX.sym("xs", 12 * self.n), ca.MX.sym("fs", 6 * self.n)
+        rhs = self._group_apply(self._agent_rhs, [ca.reshape(xs, 12, self.n), ca.reshape(fs, 6, self.n)])[0]
+        integ = ca.integrator("plant", self.integrator, {"x": xs, "p": fs, "ode": ca.vec(rhs)}, 0.0, self.dt,
+                              dict(INTEGRATOR_OPTIONS[self.integrator]))
+        return ca.reshape(integ(x0=ca.vec(X), p=ca.vec(Force))["xf"], 12, self.n)
+
+    def _agent_norms(self, vehicle):
+        """``norms(e1_i, e2_i, e_v_i) -> (|e1_i|, |e2_i|, |e_v_i|, e2_i.e2_i, e_v_i^T M e_v_i)``."""
+        e1, e2, ev = ca.SX.sym("e1", 3), ca.SX.sym("e2", 3), ca.SX.sym("ev", 6)
+        return ca.Function("agent_norms", [e1, e2, ev],
+                           [ca.norm_2(e1), ca.norm_2(e2), ca.norm_2(ev), ca.dot(e2, e2),
+                            ca.dot(ev, ca.mtimes(ca.DM(vehicle.M), ev))])
+
+    # ----- the step ------------------------------------------------------------------
+    def step_function(self):
+        """``ca.Function`` ``fleet_step(z, w) -> (z_next, record)``."""
+        sc, n, S, dt = self.scenario, self.n, self.slices, self.dt
+        z, w = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw)
+        X = ca.reshape(z[S["x"]], 12, n)
+        t = z[S["k"]] * dt
+        ref, att = sc.reference.function(t)
+        D = ca.DM(np.array([a.offset for a in sc.agents]).T.reshape(3, n))
+        E1, E2, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, D)
+        C, Crate = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)))
+        Tau, Ev = self._control(X, C, Crate, ref, att)
+        Q, Force, Peak, Sw = self._actuate_all(Tau, z, w)
+        X_next = self._plant_all(X, Force)
+        scalars = self._scalars(t, E1, E2, Ev, z[S["ss"]])
+        z_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), z[S["obs"]], z[S["k"]] + 1, ca.vec(Peak), ca.vec(Sw),
+                            scalars["ss"])
+        parts = {"eta": X[0:6, :], "nu": X[6:12, :], "tau": Tau, "q_tau": Q, "e1": E1, "e2": E2, "e_v": Ev}
+        record = ca.vertcat(t, *[ca.vec(parts[name]) for name, _ in self.record_fields], scalars["values"])
+        return ca.Function("fleet_step", [z, w], [z_next, record], ["z", "w"], ["z_next", "record"])
+
+    def _consensus(self, E1, E1dot, W):
+        """``sum_j a_ij Q(e1i - e1j + w_ij)`` and its rate for every agent, (3, n) each:
+        the edge Function mapped over the directed edges, then summed per agent
+        in neighbour order (a sparse product with 0/1 entries)."""
+        n, m = self.n, len(self.edges)
+        if m == 0:
+            return ca.MX.zeros(3, n), ca.MX.zeros(3, n)
+        src = [i for i, _, _ in self.edges]
+        dst = [j for _, j, _ in self.edges]
+        a = ca.DM([[a for _, _, a in self.edges]])
+        terms, rates = self._edge().map(m, "serial")(E1[:, src], E1[:, dst], W, E1dot[:, src], E1dot[:, dst], a)
+        gather = ca.DM(ca.Sparsity.triplet(m, n, list(range(m)), src), 1.0)
+        return ca.mtimes(terms, gather), ca.mtimes(rates, gather)
+
+    def _group_apply(self, make, inputs):
+        """``make(vehicle)`` (a per-agent Function) mapped over each vehicle's
+        agents; its outputs as (rows, n) matrices, agents in order."""
+        groups = list(self.scenario.vehicles.values())
+        if len(groups) == 1:
+            return _outputs(make(groups[0][0]).map(self.n, "serial")(*inputs))
+        outs = None
+        for vehicle, idx in groups:
+            f = make(vehicle)
+            if outs is None:
+                outs = [ca.MX(f.size1_out(k), self.n) for k in range(f.n_out())]
+            for out, value in zip(outs, _outputs(f.map(len(idx), "serial")(*[u[:, idx] for u in inputs]))):
+                out[:, idx] = value
+        return outs
+
+    def _control(self, X, C, Crate, ref, att):
+        """Each group's controller mapped over its agents: ``(tau, e_v)``, (6, n) each."""
+        sc = self.scenario
+        gains = ca.DM(sc.gains_vector())
+        D = ca.DM(np.array([a.offset for a in sc.agents]).T.reshape(3, self.n))
+        by_vehicle = {}
+        for i, f in enumerate(self.loop.controllers):  # the controller Function of each group
+            by_vehicle.setdefault(id(f), (f, []))[1].append(i)
+        Tau, Ev = ca.MX(6, self.n), ca.MX(6, self.n)
+        for f, idx in by_vehicle.values():
+            k = len(idx)
+            cols = slice(None) if k == self.n else idx
+            tau, ev, _ = f.map(k, "serial")(X[0:6, cols], X[6:12, cols], C[:, cols], Crate[:, cols], ref, att,
+                                            D[:, cols], gains)
+            if k == self.n:
+                return tau, ev
+            Tau[:, idx], Ev[:, idx] = tau, ev
+        return Tau, Ev
+
+    def _actuate_all(self, Tau, z, w):
+        n, S = self.n, self.slices
+        reshape = lambda v: ca.reshape(v, 6, n)  # noqa: E731
+        acc = self._actuation().map(n, "serial")
+        Force, Q, Peak, Sw = acc(Tau, reshape(z[S["q"]]), reshape(w[0:6 * n]), reshape(z[S["tau_peak"]]),
+                                 reshape(z[S["switches"]]))
+        return Q, Force, Peak, Sw
+
+    def _scalars(self, t, E1, E2, Ev, ss_prev):
+        """V1, V2, V3 (26), (32), (37) and the metrics, summed in agent order."""
+        n = self.n
+        # e_cc (26): the incidence as sparse data, each edge summed over its two agents in order
+        ecc = ca.vec(ca.mtimes(E1, ca.sparsify(ca.DM(self.scenario.graph.incidence))))
+        V1 = 0.5 * ca.dot(ecc, ecc)
+        n1, n2, nv, q2, qv = self._group_apply(self._agent_norms, [E1, E2, Ev])
+        V2 = 0.5 * ca.sum2(q2)
+        V3 = V1 + V2 + 0.5 * ca.sum2(qv)
+        metrics = ca.vertcat(ca.mmax(n1), ca.mmax(n2), ca.mmax(nv), self._formation(E1),
+                             ca.norm_2(ca.sum2(E1) / n))
+        in_ss = t >= 0.9 * self.duration - 0.5 * self.dt
+        ss = ca.if_else(in_ss, ca.fmax(ss_prev, metrics), ss_prev)
+        return {"ss": ss, "values": ca.vertcat(V1, V2, V3, metrics)}
+
+    def _formation(self, E1):
+        """max over pairs of |e1i - e1j| (eq. 4) every step while n <= `PAIRWISE_MAX`;
+        beyond, 0 here and evaluated on the saved samples
+        (`auvsym.summary.build_summary`)."""
+        n = self.n
+        if n < 2 or not self.formation_every_step:
+            return ca.MX(0)
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+        a, b = ca.SX.sym("a", 3), ca.SX.sym("b", 3)
+        dist = ca.Function("pair_distance", [a, b], [ca.norm_2(a - b)]).map(len(pairs), "serial")
+        return ca.mmax(dist(E1[:, [i for i, _ in pairs]], E1[:, [j for _, j in pairs]]))
+
+
+def _outputs(result):
+    """The outputs of a Function call as a list (one output comes bare)."""
+    return list(result) if isinstance(result, (list, tuple)) else [result]

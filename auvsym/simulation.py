@@ -19,7 +19,7 @@ import numpy as np
 
 from .budget import LONG_RUN_S, estimate_simulation
 from .errors import AuvsymError, AuvsymRuntimeError
-from .fleet_step import FleetStep
+from .fleet_step import FleetStep, MappedFleetStep
 from .kinematics import PITCH_LIMIT
 from .simulation_files import OUTPUT_FILES, check_outputs, write_outputs
 from .summary import Divergence, SimulationResult, build_summary
@@ -30,6 +30,10 @@ __all__ = ["RunPlan", "plan", "simulate", "DivergenceError", "SimulationResult",
 
 #: Below this many steps `simulate` does not compile (the compile would cost more than it saves).
 JIT_MIN_STEPS = 60_000
+#: Doubles a chunk of steps may hold (its records, states and work): 16 MiB.
+#: A chunk's cost grows with the fleet, so large fleets step fewer steps per
+#: chunk; the Python overhead per chunk stays negligible against its work.
+CHUNK_DOUBLES = 2 ** 21
 #: States beyond these are divergence: |e1_i| (m), |nu_i| (m/s, rad/s).
 SANITY = {"e1": 1e4, "nu": 1e3}
 
@@ -59,7 +63,8 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     save_every : int, optional
         Keep every k-th step (default: about 100 Hz, ``round(0.01/dt)``).
     chunk : int
-        Steps per ``mapaccum`` call.
+        Most steps per ``mapaccum`` call; fewer for large fleets, so that a
+        chunk's buffers stay near `CHUNK_DOUBLES`.
     x0 : array-like (12 n,), optional
         Initial fleet state instead of the scenario's.
     progress : callable, optional
@@ -91,7 +96,8 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     steps, dt, duration, save_every, jit = run.steps, run.dt, run.duration, run.save_every, run.jit
     say(f"building the closed-loop step of {scenario.n} agents")
     with _private_dir("auvsym-jit-") as jit_dir:
-        sim = FleetStep(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
+        step_class = FleetStep if scenario.observer.mode == "distributed" else MappedFleetStep
+        sim = step_class(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
         sim.jit_dir = jit_dir
         return _run(sim, scenario, steps, dt, save_every, chunk, x0, progress)
 
@@ -135,10 +141,12 @@ def plan(scenario, duration=None, dt=None, save_every=None, jit=None, compiled=F
     if not steps_exact >= 0.5:
         raise AuvsymError(f"duration {duration!r} s is shorter than one control period dt = {dt!r} s")
     save_every = save_every or max(1, int(round(0.01 / dt)))
-    if jit is None:  # compiling costs ~2.5 s and saves ~40 us a step: worth it from ~60k steps
-        jit = steps_exact >= JIT_MIN_STEPS and compiler_available()
+    if jit is None:  # the compiled C controllers: always (the mapped chunk compiles in about 1.5 s);
+        # the CasADi Functions: from JIT_MIN_STEPS, where compiling pays for itself
+        jit = (compiled or steps_exact >= JIT_MIN_STEPS) and compiler_available()
     estimate = estimate_simulation(scenario.n, steps_exact, save_every, bool(jit) and compiled,
-                                   key=f"duration {duration:g} s at dt {dt:g} s")
+                                   key=f"duration {duration:g} s at dt {dt:g} s",
+                                   mapped=scenario.observer.mode != "distributed")
     return RunPlan(int(round(steps_exact)), dt, duration, save_every, bool(jit), estimate)
 
 
@@ -155,8 +163,9 @@ def _private_dir(prefix):
 
 def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     """The chunk loop of `simulate`."""
-    chunk = max(1, min(chunk, steps))
     step = sim.step_function()
+    per_step = sim.nz + step.size1_out(1) + step.sz_w()  # doubles a chunk holds per step
+    chunk = max(1, min(chunk, steps, CHUNK_DOUBLES // per_step))
     runners = {}
     rng = np.random.default_rng(scenario.disturbance.seed if scenario.disturbance else 0)
     z = sim.initial_state(x0)

@@ -10,7 +10,7 @@ import numpy as np
 
 from .quantizers import hysteresis_levels
 
-__all__ = ["METRICS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary"]
+__all__ = ["METRICS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary", "formation_error"]
 
 #: Summary metrics (SPEC section 12), in the order of the step's accumulators.
 METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
@@ -64,6 +64,9 @@ class Summary:
     tau_peak: tuple  #: N, N m; (n, 6) nested: max |tau| per agent and channel
     switches: tuple  #: (n, 6) nested: hysteresis output changes
     levels_used: tuple | None  #: (n, 6) nested, Remark 4; None without input quantizer
+    #: how the formation error was taken: "every step", or "saved samples"
+    #: for fleets beyond `auvsym.fleet_step.PAIRWISE_MAX` agents
+    formation_error_sampling: str = "every step"
     diverged: Divergence | None = None
     files: dict | None = None  #: SHA-256 of the files written with it
 
@@ -115,6 +118,13 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
     """
     n = scenario.n
     empty = data["t"].size == 0
+    every_step = getattr(step, "formation_every_step", True)
+    ss = np.array(accumulators["ss"], dtype=float)
+    if not every_step:  # eq. (4) on the saved samples only: O(n^2) a sample
+        data["formation_error_max"] = formation_error(data["e1"])
+        window = data["t"] >= 0.9 * step.duration - 0.5 * step.dt
+        ss[METRICS.index("formation_error_max")] = (data["formation_error_max"][window].max()
+                                                    if window.any() else float("nan"))
     final = Metrics.of(float("nan") if empty else data[name][-1] for name in METRICS)
     centroid_literal = (float("nan") if empty else float(np.linalg.norm(
         np.mean(data["eta"][-1, :, 0:3], axis=0) - scenario.reference.evaluate(data["t"][-1])[0][0, 0:3])))
@@ -123,11 +133,21 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
         scenario=scenario.name, scenario_digest=scenario.digest, completed=completed, steps=int(steps),
         dt=step.dt, duration=steps * step.dt, integrator=step.integrator, controller=step.controller_label,
         jit=step.jit, wall_time_s=wall, saved_samples=int(data["t"].size), final=final,
-        steady_state=Metrics.of(accumulators["ss"]),
+        steady_state=Metrics.of(ss),
         steady_state_window=(0.9 * step.duration, step.duration),
         centroid_offset_literal=centroid_literal, tau_peak=_nested(tau_peak),
         switches=_nested(accumulators["switches"].reshape(n, 6), int),
-        levels_used=_levels_used(scenario, tau_peak), diverged=diverged)
+        levels_used=_levels_used(scenario, tau_peak),
+        formation_error_sampling="every step" if every_step else "saved samples", diverged=diverged)
+
+
+def formation_error(e1):
+    """Eq. (4) on samples: ``max_{i<j} |e1i - e1j|`` for each sample of `e1`,
+    shape (N, n, 3) -> (N,)."""
+    from scipy.spatial.distance import pdist
+    if e1.shape[1] < 2:
+        return np.zeros(e1.shape[0])
+    return np.array([pdist(sample).max() for sample in e1])
 
 
 def _levels_used(scenario, tau_peak):

@@ -156,12 +156,13 @@ def test_same_name_other_numbers_are_two_vehicles(tmp_path):
 
 
 @needs_cc
-def test_each_vehicle_gets_its_own_compiled_controller(tmp_path):
+@pytest.mark.parametrize("jit", [False, True], ids=["vm", "compiled chunk"])
+def test_each_vehicle_gets_its_own_compiled_controller(tmp_path, jit):
     sc = load_scenario(fleet(tmp_path, HEAVY, 0.05))
     compiled = compile_controllers(sc, tmp_path / "ctrl")
-    assert len(compiled.libraries) == 2
+    assert len(compiled.libraries) == 2 and len({p for p, _ in compiled.per_agent}) == 2  # two C symbols
     c = simulate(sc, controllers=list(compiled.functions), controller_label="c",
-                 libraries=list(compiled.libraries), jit=False)
+                 libraries=list(compiled.libraries), jit=jit)
     ref = simulate(sc, jit=False)
     assert np.array_equal(c.data["tau"], ref.data["tau"])  # bit for bit, agent by agent
 

@@ -1,0 +1,134 @@
+"""The mapped fleet step: the same arithmetic as the monolithic step, bit for
+bit, with generated code whose size does not grow with the fleet."""
+
+import dataclasses
+import re
+import shutil
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from auvsym.app import compile_controllers
+from auvsym.fleet_step import PAIRWISE_MAX, FleetStep, MappedFleetStep
+from auvsym.graph import Graph
+from auvsym.scenario import load_scenario
+from auvsym.simulation import _BufferedRunner, _noise, simulate
+from auvsym.summary import formation_error
+
+DATA = Path(__file__).parents[1] / "auvsym" / "data"
+PAPER = (DATA / "scenarios" / "paper.toml").read_text()
+REMUS = (DATA / "vehicles" / "remus100.toml").read_text()
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+
+
+def run_chunk(cls, sc, steps, controllers=None, libraries=None, jit=False, chunk=1000):
+    """The final state and every record of `steps` steps of `cls`'s step, in
+    chunks of `chunk` steps, with the scenario's noise stream."""
+    sim = cls(sc, controllers, "c" if libraries else "casadi", jit=jit, libraries=libraries,
+              duration=steps * sc.simulation.dt)
+    run = _BufferedRunner(sim.chunk_runner(sim.step_function(), chunk), sim, chunk)
+    rng, z, records = np.random.default_rng(7), sim.initial_state(), []
+    for _ in range(steps // chunk):
+        z, rec = run(z, _noise(rng, sc, sim, chunk))
+        z = z.copy()
+        records.append(rec.copy())
+    return z, np.hstack(records)
+
+
+def heterogeneous(tmp_path):
+    """5 agents of two vehicle types, a weighted graph with a cycle, disturbances with noise."""
+    (tmp_path / "heavy.toml").write_text(REMUS.replace('name = "remus100"', 'name = "heavy"')
+                                         .replace("mass = 31.029385", "mass = 45.0"))
+    agents = "".join(f'[[agent]]\nvehicle = "{v}"\neta0 = [{3 * i}, {-2 * i}, {i}, 0, 0, 0.{i}]\n'
+                     f'offset = [{i}, 0, 0]\n'
+                     for i, v in enumerate(["remus100", "heavy.toml", "remus100", "heavy.toml", "heavy.toml"]))
+    head, rest = PAPER.split("[[agent]]", 1)
+    rest = rest[rest.index("[graph]"):]
+    rest = rest.replace("edges = [[1, 2], [1, 3]]", "edges = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 1], [1, 3]]")
+    rest = rest.replace("weights = [1.0, 1.0]", "weights = [1.0, 2.0, 0.5, 1.0, 1.5, 0.7]")
+    rest += ("\n[disturbance]\nforce = [2.0, 1.0, 0.5, 0.0, 0.1, 0.1]\n"
+             "noise_bound = [0.5, 0.5, 0.5, 0.05, 0.05, 0.05]\nmeasurement_noise = 0.01\nseed = 3\n")
+    path = tmp_path / "het5.toml"
+    path.write_text(head + agents + rest)
+    return load_scenario(str(path))
+
+
+def unquantized(sc):
+    from auvsym.scenario import InputQuantizer, MeasurementQuantizer
+    return sc.with_changes(measurement=MeasurementQuantizer("none", 0.0, 0.01), input=InputQuantizer("none", 0.0, 0.02))
+
+
+@pytest.mark.parametrize("which", ["paper", "heterogeneous", "unquantized", "collocation"])
+def test_mapped_step_equals_the_monolithic_bit_for_bit(tmp_path, which):
+    sc = {"paper": lambda: load_scenario("paper"), "heterogeneous": lambda: heterogeneous(tmp_path),
+          "unquantized": lambda: unquantized(load_scenario("paper")),
+          "collocation": lambda: load_scenario("paper").with_changes(
+              simulation=dataclasses.replace(load_scenario("paper").simulation, integrator="collocation"))}[which]()
+    steps = 10_000 if which != "collocation" else 1000  # 1 s (0.1 s with collocation, 10x the cost)
+    z1, r1 = run_chunk(FleetStep, sc, steps)
+    z2, r2 = run_chunk(MappedFleetStep, sc, steps)
+    assert np.array_equal(z1, z2) and np.array_equal(r1, r2)
+
+
+@needs_cc
+def test_mapped_step_with_the_compiled_c_equals_the_monolithic(tmp_path):
+    sc = heterogeneous(tmp_path)
+    c = compile_controllers(sc, tmp_path / "ctrl")
+    z1, r1 = run_chunk(FleetStep, sc, 10_000, list(c.functions), list(c.libraries))
+    z2, r2 = run_chunk(MappedFleetStep, sc, 10_000, list(c.functions), list(c.libraries), jit=True)
+    assert np.array_equal(z1, z2) and np.array_equal(r1, r2)
+
+
+def test_adaptive_integrator_agrees_to_its_tolerance():
+    # cvodes' Newton iterations see a differently structured right-hand side, so
+    # the two agree to its tolerances (abstol = reltol = 1e-10), not bit for bit
+    sc = load_scenario("paper")
+    sc = sc.with_changes(simulation=dataclasses.replace(sc.simulation, integrator="cvodes"))
+    (z1, _), (z2, _) = run_chunk(FleetStep, sc, 50, chunk=50), run_chunk(MappedFleetStep, sc, 50, chunk=50)
+    x = slice(0, 36)
+    assert np.max(np.abs(z1[x] - z2[x]) / (1 + np.abs(z1[x]))) < 1e-8
+
+
+def ring(n):
+    base = load_scenario("paper")
+    agents = tuple(dataclasses.replace(base.agents[0], eta0=(10 * np.cos(2 * np.pi * i / n),
+                                                             10 * np.sin(2 * np.pi * i / n), 0, 0, 0, 0),
+                                       offset=(0.0, 0.0, 0.0)) for i in range(n))
+    return base.with_changes(agents=agents, graph=Graph.from_edges(n, [(i, (i + 1) % n) for i in range(n)],
+                                                                      [1.0] * n))
+
+
+def generated_code_size(n, tmp_path):
+    """Bytes of the generated C of a chunk of steps, without its static data
+    arrays (the graph's index lists and sparsity patterns, which are the
+    graph itself and grow with it)."""
+    sim = MappedFleetStep(ring(n), jit=False)
+    f = sim.chunk_runner(sim.step_function(), 10, compiled=False)
+    cg = ca.CodeGenerator(f"chunk{n}.c", {"with_header": False, "verbose": False})
+    cg.add(f)
+    cg.generate(str(tmp_path) + "/")
+    text = (tmp_path / f"chunk{n}.c").read_text()
+    data = re.findall(r"static const casadi_int casadi_s\d+\[\d+\] =\s*\{[^;]*;", text, re.S)
+    return len(text) - sum(map(len, data))
+
+
+def test_generated_code_does_not_grow_with_the_fleet(tmp_path):
+    small, large = generated_code_size(3, tmp_path), generated_code_size(300, tmp_path)
+    # the only growth left is in the digits of work-vector offsets and map sizes
+    assert abs(large - small) / small < 0.05, (small, large)
+
+
+def test_formation_error_of_a_large_fleet_is_taken_on_the_saved_samples():
+    n = PAIRWISE_MAX + 6
+    r = simulate(ring(n), duration=0.01, jit=False, save_every=10)
+    assert r.summary.formation_error_sampling == "saved samples"
+    expected = formation_error(r.data["e1"])
+    assert np.array_equal(r.data["formation_error_max"], expected) and expected.min() > 0
+    assert r.summary.final.formation_error_max == expected[-1]
+
+
+def test_formation_error_on_samples_is_the_pairwise_maximum():
+    e1 = np.array([[[0, 0, 0], [3, 4, 0], [1, 0, 0]], [[0, 0, 0], [0, 0, 0], [0, 0, 2]]], dtype=float)
+    assert formation_error(e1).tolist() == [5.0, 2.0]
