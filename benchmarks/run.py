@@ -21,8 +21,8 @@ from auvsym.files import atomic_write, json_text
 from auvsym.toolchain import GENERATED_C_FLAGS, run_compiler
 from auvsym.control_law import controller_function
 from auvsym.scenario import load_scenario
-from auvsym.fleet_step import FleetStep
-from auvsym.simulation import _BufferedRunner, simulate
+from auvsym.fleet_step import FleetStep, MappedFleetStep
+from auvsym.simulation import CHUNK_DOUBLES, _BufferedRunner, simulate
 
 from . import baseline as bl
 
@@ -121,13 +121,17 @@ def controller_figures(work, quick):
 
 # ----- simulation ---------------------------------------------------------------
 
-def _step_runner(sc, lib, steps, jit=True):
+def _step_runner(sc, lib, steps, jit=True, mapped=False):
     """``(time_once, compile_s)``: time_once() runs `steps` steps of the chunk
-    and returns seconds per step. The chunk is compiled and linked with the C
-    controllers (jit), or calls them from the CasADi VM."""
+    (fewer for a large mapped fleet: `CHUNK_DOUBLES`) and returns seconds per
+    step. The chunk is compiled and linked with the C controllers (jit), or
+    calls them from the CasADi VM; the step is the mapped construction or the
+    monolithic one."""
     ext = [ca.external(lib[0], lib[1])] * sc.n
-    sim = FleetStep(sc, ext, "c", jit=jit, libraries=[lib[1]])
+    sim = (MappedFleetStep if mapped else FleetStep)(sc, ext, "c", jit=jit, libraries=[lib[1]])
     step = sim.step_function()
+    if mapped:
+        steps = max(1, min(steps, CHUNK_DOUBLES // (sim.nz + step.size1_out(1) + step.sz_w())))
     t0 = time.perf_counter()
     run = _BufferedRunner(sim.chunk_runner(step, steps), sim, steps)
     compile_s = time.perf_counter() - t0
@@ -141,9 +145,9 @@ def _step_runner(sc, lib, steps, jit=True):
     return time_once, compile_s
 
 
-def _step_cost(sc, lib, steps, repeats, jit=True):
+def _step_cost(sc, lib, steps, repeats, jit=True, mapped=False):
     """Seconds per step over `repeats` runs, and the compile time."""
-    time_once, compile_s = _step_runner(sc, lib, steps, jit)
+    time_once, compile_s = _step_runner(sc, lib, steps, jit, mapped)
     return [time_once() for _ in range(repeats)], compile_s
 
 
@@ -185,11 +189,13 @@ def simulation_figures(lib, quick):
     return figs
 
 
-def _peak_memory(duration):
+def _peak_memory(duration, scenario="paper"):
+    """Peak RSS (MB) of ``auvsym simulate SCENARIO --duration ...`` in a fresh process."""
     code = ("import resource, sys; from auvsym.cli import main; "
-            f"main(['simulate', 'paper', '--duration', '{duration}', '--out', sys.argv[1]]); "
+            f"main(['simulate', sys.argv[2], '--duration', '{duration}', '--out', sys.argv[1]]); "
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
-    out = subprocess.run([sys.executable, "-c", code, tempfile.mkdtemp()], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code, tempfile.mkdtemp(), str(scenario)], capture_output=True,
+                         text=True, check=True)
     return int(out.stdout.split()[-1]) / 1024.0
 
 
@@ -261,14 +267,24 @@ def scaling_figures(lib, work, quick):
     ns_jit = (3, 10) if quick else (3, 10, 30)
     ns_vm = (3, 10) if quick else (3, 10, 30, 100, 300)
     ns_ver = (3, 10) if quick else (3, 10, 30, 100)
+    ns_map = (3, 10, 30, 100) if quick else (3, 10, 30, 100, 300, 1000)
     figs = {}
     for graph in ("ring", "random"):
-        for n in ns_jit:
+        for n in ns_map:  # the mapped construction, compiled (what simulate runs)
+            _say(f"scaling: mapped compiled simulation step, {graph} n = {n}")
+            sc = scenario_n(n, graph, work)
+            t, compile_s = _step_cost(sc, lib, 1000, 3, jit=True, mapped=True)
+            figs[f"scaling_mapped_step_{graph}_n{n}_us"] = _stats([x * 1e6 for x in t])
+            figs[f"scaling_mapped_agent_step_{graph}_n{n}_us"] = _stats([x * 1e6 / n for x in t])
+            figs[f"scaling_mapped_step_{graph}_n{n}_compile_s"] = compile_s
+        for n in ns_jit:  # the old monolithic construction, side by side
             _say(f"scaling: compiled simulation step, {graph} n = {n}")
             sc = scenario_n(n, graph, work)
             t, compile_s = _step_cost(sc, lib, 1000, 3, jit=True)
             figs[f"scaling_step_{graph}_n{n}_us"] = _stats([x * 1e6 for x in t])
             figs[f"scaling_step_{graph}_n{n}_compile_s"] = compile_s
+            figs[f"scaling_compile_ratio_monolithic_over_mapped_{graph}_n{n}"] = (
+                compile_s / figs[f"scaling_mapped_step_{graph}_n{n}_compile_s"])
         for n in ns_vm:
             _say(f"scaling: uncompiled simulation step, {graph} n = {n}")
             sc = scenario_n(n, graph, work)
@@ -286,6 +302,9 @@ def scaling_figures(lib, work, quick):
             t = _interleave({"v": (lambda: fl.evaluate(s), size)}, 2)["v"]
             figs[f"scaling_verify_{graph}_n{n}_samples_per_s"] = _stats([1 / x for x in t])
             figs[f"scaling_verify_{graph}_n{n}_build_s"] = build
+    n_rss = 100 if quick else 1000
+    _say(f"scaling: peak memory of auvsym simulate, ring n = {n_rss}, 1 s")
+    figs[f"scaling_simulate_ring_n{n_rss}_1s_peak_rss_mb"] = _peak_memory(1.0, scenario_n(n_rss, "ring", work).source)
     return figs
 
 
