@@ -13,8 +13,11 @@ At each control step ``t_k = k dt`` (zero-order hold):
    ``integrator`` with the quantized force (plus any disturbance) held;
 5. the distributed observers, if used, take one Euler step of (19)-(22).
 
-`FleetStep` assembles the step and its ``mapaccum`` chunks; running them is
-`auvsym.simulation`'s job.
+`MappedFleetStep` assembles the step from per-agent and per-edge Functions
+under ``map`` (its code does not grow with the fleet; what `simulate` runs);
+`FleetStep` builds it as one expression of the fleet (the distributed
+observers, and the reference the mapped step is tested against). Running the
+``mapaccum`` chunks is `auvsym.simulation`'s job.
 """
 
 import shutil
