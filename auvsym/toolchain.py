@@ -12,6 +12,7 @@ machine computes (SPEC section 10), so compiling changes the speed, never
 the trajectory.
 """
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -22,7 +23,7 @@ import casadi as ca
 from .errors import AuvsymRuntimeError
 
 __all__ = ["CompilerError", "C_FLAGS", "GENERATED_C_FLAGS", "JIT_FLAGS", "find_compiler",
-           "compiler_available", "run_compiler", "compile_function"]
+           "compiler_available", "run_compiler", "compile_function", "cache_dir"]
 
 #: Flags of hand-written C (the controller's API, its test bench): strict.
 C_FLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror"]
@@ -82,17 +83,32 @@ def run_compiler(args):
         raise CompilerError(f"{' '.join(cmd)} failed:\n{res.stderr.strip()}")
 
 
-def compile_function(f, directory, libraries=()):
+def cache_dir():
+    """Where compiled code is cached: ``$AUVSYM_CACHE``, else
+    ``$XDG_CACHE_HOME/auvsym`` or ``~/.cache/auvsym``."""
+    if os.environ.get("AUVSYM_CACHE"):
+        return Path(os.environ["AUVSYM_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "auvsym"
+
+
+def compile_function(f, directory, libraries=(), cache=True):
     """Compile a CasADi Function to a shared library and load it.
+
+    The library is cached under `cache_dir` by the SHA-256 of what determines
+    it: the generated C, the flags, the compiler, and each linked library's
+    path and bytes. A second run of the same fleet then loads it without
+    compiling.
 
     Parameters
     ----------
     f : casadi.Function
     directory : str or pathlib.Path
-        Where the C source and the library go (the caller removes it).
+        Where the C source and a fresh build go (the caller removes it).
     libraries : sequence of str
         Shared libraries defining the externals `f` calls (linked, with an
         rpath to their directories).
+    cache : bool
+        Use and fill the cache.
 
     Returns
     -------
@@ -100,14 +116,30 @@ def compile_function(f, directory, libraries=()):
         ``casadi.external`` of the library: same name, inputs and outputs as
         `f`, and bit for bit the same results.
     """
+    from .files import atomic_write, sha256_file
     directory = Path(directory)
     name = f.name()
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "verbose": False})
     cg.add(f)
     cg.generate(str(directory) + os.sep)
-    so = directory / f"{name}.so"
+    source = directory / f"{name}.c"
     libs = [str(Path(p).resolve()) for p in libraries]
+    key = hashlib.sha256("\0".join([source.read_text(), " ".join(JIT_FLAGS), find_compiler(),
+                                    *(f"{p}:{sha256_file(p)}" for p in libs)]).encode()).hexdigest()
+    cached = cache_dir() / "jit" / key[:32] / f"{name}.so"
+    if cache and cached.is_file():
+        try:
+            return ca.external(name, str(cached))
+        except RuntimeError:  # unloadable (a linked library moved): build it again
+            pass
+    so = directory / f"{name}.so"
     rpath = [f"-Wl,-rpath,{Path(p).parent}" for p in libs]
-    run_compiler([*JIT_FLAGS, "-fPIC", "-shared", str(directory / f"{name}.c"), "-o", str(so), *libs, *rpath,
-                  "-lm"])
+    run_compiler([*JIT_FLAGS, "-fPIC", "-shared", str(source), "-o", str(so), *libs, *rpath, "-lm"])
+    if cache:
+        try:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(cached, so.read_bytes())
+            so = cached
+        except (OSError, AuvsymRuntimeError):  # an unwritable cache only costs the next compile
+            pass
     return ca.external(name, str(so))

@@ -1,5 +1,7 @@
 """Shared fixtures: the built-in vehicle, the controller Function, scenarios."""
 
+import os
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -7,6 +9,14 @@ import pytest
 from auvsym.control_law import control_law, controller_symbols, OUTPUTS
 from auvsym.scenario import load_scenario
 from auvsym.vehicle import load_vehicle
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_cache(tmp_path_factory):
+    """Compiled code is cached in a directory of this test session, not the
+    user's (subprocesses inherit it)."""
+    os.environ["AUVSYM_CACHE"] = str(tmp_path_factory.mktemp("auvsym-cache"))
+    yield os.environ["AUVSYM_CACHE"]
 
 
 @pytest.fixture(scope="session")

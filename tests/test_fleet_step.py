@@ -132,3 +132,25 @@ def test_formation_error_of_a_large_fleet_is_taken_on_the_saved_samples():
 def test_formation_error_on_samples_is_the_pairwise_maximum():
     e1 = np.array([[[0, 0, 0], [3, 4, 0], [1, 0, 0]], [[0, 0, 0], [0, 0, 0], [0, 0, 2]]], dtype=float)
     assert formation_error(e1).tolist() == [5.0, 2.0]
+
+
+@needs_cc
+def test_a_second_compile_of_the_same_chunk_comes_from_the_cache(tmp_path, monkeypatch):
+    from auvsym.toolchain import compile_function
+    log = tmp_path / "calls.log"
+    cc = tmp_path / "cc-logging"  # the real compiler, each call logged
+    cc.write_text(f'#!/bin/sh\necho "$@" >> {log}\nexec {shutil.which("cc")} "$@"\n')
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    sim = MappedFleetStep(load_scenario("paper"), jit=False)
+    f = sim.chunk_runner(sim.step_function(), 10, compiled=False)
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+    first = compile_function(f, tmp_path / "a")
+    assert len(log.read_text().splitlines()) == 1
+    second = compile_function(f, tmp_path / "b")
+    assert len(log.read_text().splitlines()) == 1  # loaded from the cache, not compiled
+    z, w = sim.initial_state(), np.zeros((sim.nw, 10))
+    assert all(np.array_equal(np.array(a), np.array(b)) for a, b in zip(first(z, w), second(z, w)))
+    compile_function(f, tmp_path / "b", cache=False)
+    assert len(log.read_text().splitlines()) == 2
