@@ -286,6 +286,8 @@ class MappedFleetStep(FleetStep):
         # directed edges in the monolithic order: agent after agent, its neighbours in order
         self.edges = [(i, j, a) for i in range(self.n) for j, a in g.neighbors(i)]
         self.formation_every_step = self.n <= PAIRWISE_MAX
+        #: the offsets d_i as a (3, n) matrix
+        self.offsets = ca.DM(np.array([a.offset for a in self.scenario.agents]).T.reshape(3, self.n))
 
     # ----- per-agent and per-edge Functions ---------------------------------------
     def _agent_errors(self):
@@ -362,8 +364,7 @@ class MappedFleetStep(FleetStep):
         X = ca.reshape(z[S["x"]], 12, n)
         t = z[S["k"]] * dt
         ref, att = sc.reference.function(t)
-        D = ca.DM(np.array([a.offset for a in sc.agents]).T.reshape(3, n))
-        E1, E2, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, D)
+        E1, E2, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, self.offsets)
         C, Crate = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)))
         Tau, Ev = self._control(X, C, Crate, ref, att)
         Q, Force, Peak, Sw = self._actuate_all(Tau, z, w)
@@ -392,35 +393,16 @@ class MappedFleetStep(FleetStep):
     def _group_apply(self, make, inputs):
         """``make(vehicle)`` (a per-agent Function) mapped over each vehicle's
         agents; its outputs as (rows, n) matrices, agents in order."""
-        groups = list(self.scenario.vehicles.values())
-        if len(groups) == 1:
-            return _outputs(make(groups[0][0]).map(self.n, "serial")(*inputs))
-        outs = None
-        for vehicle, idx in groups:
-            f = make(vehicle)
-            if outs is None:
-                outs = [ca.MX(f.size1_out(k), self.n) for k in range(f.n_out())]
-            for out, value in zip(outs, _outputs(f.map(len(idx), "serial")(*[u[:, idx] for u in inputs]))):
-                out[:, idx] = value
-        return outs
+        return _apply_grouped([(make(v), idx) for v, idx in self.scenario.vehicles.values()], inputs, self.n)
 
     def _control(self, X, C, Crate, ref, att):
-        """Each group's controller mapped over its agents: ``(tau, e_v)``, (6, n) each."""
-        sc = self.scenario
-        gains = ca.DM(sc.gains_vector())
-        D = ca.DM(np.array([a.offset for a in sc.agents]).T.reshape(3, self.n))
-        by_vehicle = {}
-        for i, f in enumerate(self.loop.controllers):  # the controller Function of each group
-            by_vehicle.setdefault(id(f), (f, []))[1].append(i)
-        Tau, Ev = ca.MX(6, self.n), ca.MX(6, self.n)
-        for f, idx in by_vehicle.values():
-            k = len(idx)
-            cols = slice(None) if k == self.n else idx
-            tau, ev, _ = f.map(k, "serial")(X[0:6, cols], X[6:12, cols], C[:, cols], Crate[:, cols], ref, att,
-                                            D[:, cols], gains)
-            if k == self.n:
-                return tau, ev
-            Tau[:, idx], Ev[:, idx] = tau, ev
+        """Each controller Function mapped over the agents that use it: ``(tau, e_v)``, (6, n) each."""
+        groups = {}
+        for i, f in enumerate(self.loop.controllers):
+            groups.setdefault(id(f), (f, []))[1].append(i)
+        gains = ca.DM(self.scenario.gains_vector())
+        Tau, Ev, _ = _apply_grouped(list(groups.values()), [X[0:6, :], X[6:12, :], C, Crate, ref, att,
+                                                             self.offsets, gains], self.n)
         return Tau, Ev
 
     def _actuate_all(self, Tau, z, w):
@@ -462,3 +444,18 @@ class MappedFleetStep(FleetStep):
 def _outputs(result):
     """The outputs of a Function call as a list (one output comes bare)."""
     return list(result) if isinstance(result, (list, tuple)) else [result]
+
+
+def _apply_grouped(groups, inputs, n):
+    """Each per-agent Function of `groups` (``[(f, agent indices), ...]``)
+    mapped over its agents' columns of `inputs` (an input with one column is
+    shared by all agents); the outputs as (rows, n) matrices, agents in order."""
+    if len(groups) == 1:
+        return _outputs(groups[0][0].map(n, "serial")(*inputs))
+    f0 = groups[0][0]
+    outs = [ca.MX(f0.size1_out(k), n) for k in range(f0.n_out())]
+    for f, idx in groups:
+        cols = [u[:, idx] if u.size2() == n else u for u in inputs]
+        for out, value in zip(outs, _outputs(f.map(len(idx), "serial")(*cols))):
+            out[:, idx] = value
+    return outs

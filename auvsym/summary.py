@@ -115,6 +115,10 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
         Saved records (`FleetStep.unpack`).
     accumulators : dict of numpy.ndarray
         ``tau_peak`` (6n,), ``switches`` (6n,), ``ss`` (5,) from the final state.
+
+    For a fleet whose step does not take the formation error every step
+    (``step.formation_every_step`` false), ``data["formation_error_max"]`` is
+    filled here from the saved samples.
     """
     n = scenario.n
     empty = data["t"].size == 0

@@ -73,8 +73,8 @@ def c_comment_text(text):
 
 
 def is_number(value):
-    """True for a finite int or float of a TOML file (not a bool), within
-    `MAGNITUDE_MAX` for floats and exactly representable ints."""
+    """True for an int or float of a TOML file (not a bool) that is a finite
+    double (the magnitude bound is `TableReader`'s)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return False
     try:
