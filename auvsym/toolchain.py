@@ -133,7 +133,8 @@ def compile_function(f, directory, libraries=(), cache=True):
         except RuntimeError:  # unloadable (a linked library moved): build it again
             pass
     so = directory / f"{name}.so"
-    rpath = [f"-Wl,-rpath,{Path(p).parent}" for p in libs]
+    # -Xlinker passes each directory whole (-Wl would split it at commas)
+    rpath = [arg for p in libs for arg in ("-Xlinker", "-rpath", "-Xlinker", str(Path(p).parent))]
     run_compiler([*JIT_FLAGS, "-fPIC", "-shared", str(source), "-o", str(so), *libs, *rpath, "-lm"])
     if cache:
         try:

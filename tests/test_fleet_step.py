@@ -154,3 +154,12 @@ def test_a_second_compile_of_the_same_chunk_comes_from_the_cache(tmp_path, monke
     assert all(np.array_equal(np.array(a), np.array(b)) for a, b in zip(first(z, w), second(z, w)))
     compile_function(f, tmp_path / "b", cache=False)
     assert len(log.read_text().splitlines()) == 2
+
+
+@needs_cc
+def test_a_compiled_chunk_links_against_libraries_in_a_directory_with_a_comma(tmp_path):
+    sc = load_scenario("paper")
+    c = compile_controllers(sc, tmp_path / "a,b")
+    z1, r1 = run_chunk(MappedFleetStep, sc, 1000, list(c.functions), list(c.libraries), jit=True)
+    z2, r2 = run_chunk(MappedFleetStep, sc, 1000, list(c.functions), list(c.libraries), jit=False)
+    assert np.array_equal(r1, r2)
