@@ -129,12 +129,18 @@ def hysteresis_step(u, q_prev, delta, u_min):
     Lemma 1 (eqs. 10-11) follows from the band rule: ``|q - u| <= delta |u|``
     whenever ``q != 0``, and ``q = 0`` only while ``|u| < u_min``.
     """
-    low, high = _band_levels(ca.fabs(u), delta, u_min)
     a = ca.fabs(u)
     w = ca.if_else(q_prev * u > 0, ca.fabs(q_prev), 0)   # a sign change passes through 0
     leaving_up = ca.if_else(w > 0, a > w / (1 - delta), a >= u_min)
     leaving_down = ca.logic_and(w > 0, a <= w / (1 + delta))
-    new = ca.if_else(leaving_up, low, ca.if_else(leaving_down, high, w))
+    # the level index first, then one level value: of the two candidates only
+    # the one the state machine takes is evaluated (two exp instead of four;
+    # the same arithmetic as `_band_levels` on the level taken, bit for bit)
+    ln_r, k_up, k_dn = _band_indices(a, delta, u_min)
+    leaving = ca.if_else(leaving_up, k_up, k_dn)
+    k = _fix_level(leaving, a, delta, u_min, ln_r)
+    k = ca.if_else(leaving_up, ca.if_else(a < u_min, 0, k), ca.if_else(a <= u_min / (1 + delta), 0, k))
+    new = ca.if_else(ca.logic_or(leaving_up, leaving_down), _level_value(k, delta, u_min, ln_r), w)
     return ca.sign(u) * new
 
 
@@ -155,21 +161,27 @@ def hysteresis_branches(u, delta, u_min):
     return ca.sign(u) * low, ca.sign(u) * high
 
 
-def _band_levels(a, delta, u_min):
-    """Values of the lowest and the highest level whose band contains ``a >= 0``."""
+def _band_indices(a, delta, u_min):
+    """``(ln_r, k_up, k_dn)``: the level indices (before the rounding fix of
+    `_fix_level` and the bands of 0) of the lowest and the highest level whose
+    band contains ``a >= 0``, from ``x = log(a / u_min) / ln(1/rho2)``."""
     ln_r = ca.log((1 + delta) / (1 - delta))
     c2 = ca.log(1 + delta) / ln_r           # ln(1+d)/ln(1/rho2), in (0, 1)
     c1 = 1 - c2                              # ln(1/(1-d))/ln(1/rho2)
     x = ca.log(ca.fmax(a, u_min * 1e-300) / u_min) / ln_r
-
-    # lowest level whose band contains a (0 below u_min): upper edges in
-    # x-units are U_{2j-1} = j-1+c1 and U_{2j} = j
+    # lowest: upper edges in x-units are U_{2j-1} = j-1+c1 and U_{2j} = j
     j = ca.fmax(ca.ceil(x), 1)
     k_up = ca.if_else(x <= j - 1 + c1, 2 * j - 1, 2 * j)
-    k_up = ca.if_else(a < u_min, 0, _fix_level(k_up, a, delta, u_min, ln_r))
-    # highest level whose band contains a: lower edges L_{2i} = i-1 and
-    # L_{2i-1} = i-1-c2
+    # highest: lower edges L_{2i} = i-1 and L_{2i-1} = i-1-c2
     k_dn = ca.fmax(ca.fmax(2 * ca.ceil(x), 2 * ca.ceil(x + c2) - 1), 0)
+    return ln_r, k_up, k_dn
+
+
+def _band_levels(a, delta, u_min):
+    """Values of the lowest and the highest level whose band contains ``a >= 0``
+    (0 below ``u_min``, resp. up to ``u_min / (1 + delta)``)."""
+    ln_r, k_up, k_dn = _band_indices(a, delta, u_min)
+    k_up = ca.if_else(a < u_min, 0, _fix_level(k_up, a, delta, u_min, ln_r))
     k_dn = ca.if_else(a <= u_min / (1 + delta), 0, _fix_level(k_dn, a, delta, u_min, ln_r))
     return _level_value(k_up, delta, u_min, ln_r), _level_value(k_dn, delta, u_min, ln_r)
 
