@@ -9,8 +9,6 @@ import dataclasses
 import functools
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from .errors import GraphError
 
@@ -56,12 +54,12 @@ class Graph:
             seen.add(key)
             if not (np.isfinite(w) and w > 0):
                 raise GraphError(f"edge ({i + 1}, {j + 1}) has weight {w!r}; weights must be positive")
-        if self.n > 1:
-            count, labels = connected_components(csr_matrix(self.adjacency), directed=False)
-            if count > 1:
-                cut = [k + 1 for k in range(self.n) if labels[k] != labels[0]]
-                raise GraphError(f"graph is not connected ({count} components; "
-                                 f"agents {cut} are not reachable from agent 1)")
+        labels = _components(self.n, self.edges)
+        count = len(set(labels))
+        if count > 1:
+            cut = [k + 1 for k in range(self.n) if labels[k] != labels[0]]
+            raise GraphError(f"graph is not connected ({count} components; "
+                             f"agents {cut} are not reachable from agent 1)")
 
     @classmethod
     def from_edges(cls, n, edges, weights=None):
@@ -120,3 +118,22 @@ class Graph:
             elif b == i:
                 out.append((a, w))
         return out
+
+
+def _components(n, edges):
+    """The connected component of each agent (the smallest agent index in it),
+    by union-find with path halving: O(m alpha(n)), and no SciPy import on
+    the path of every command (0.3 s of `auvsym simulate`)."""
+    parent = list(range(n))
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for i, j in edges:
+        a, b = root(i), root(j)
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    return [root(k) for k in range(n)]
