@@ -98,12 +98,15 @@ def compile_controllers(scenario, build_dir=None):
     One library per vehicle, identified by its content
     (`auvsym.vehicle.Vehicle.digest`), never by its name: the directory and
     the C symbol are named by the digest, since ``dlopen`` caches libraries
-    by path and a linker binds one symbol name to one library.
+    by path and a linker binds one symbol name to one library. The libraries
+    are loaded from the compile cache (`auvsym.toolchain.cached_library`), so
+    a second run, in any process, compiles nothing.
 
     Parameters
     ----------
     build_dir : str or pathlib.Path, optional
-        Where the code goes (default: a private directory of this process).
+        Where the code and a copy of each library go (default: a private
+        directory of this process).
 
     Returns
     -------
@@ -119,7 +122,7 @@ def compile_controllers(scenario, build_dir=None):
             # one C symbol per vehicle: a chunk compiled against several libraries
             # would otherwise bind every agent to the first library's controller
             gen = generate(scenario, agent=agents[0], out_dir=out, prefix=f"auvsym_controller_{digest[:12]}")
-            so = str(compile_shared(gen))
+            so = str(compile_shared(gen, cached=True))  # a stable path: chunks linked to it are cached too
         f = ca.external(gen.prefix, so)
         libraries.append(so)
         for i in agents:

@@ -17,7 +17,7 @@ from auvsym.control_law import (DELTA_MAX, GAIN, GAINS, INPUTS, OUTPUTS, SOLVE_I
 from auvsym.errors import AuvsymError
 from auvsym.files import atomic_write, json_text, output_dir
 from auvsym.kinematics import PITCH_LIMIT
-from auvsym.toolchain import C_FLAGS, GENERATED_C_FLAGS, CompilerError, find_compiler, run_compiler
+from auvsym.toolchain import C_FLAGS, GENERATED_C_FLAGS, CompilerError, cached_library, find_compiler, run_compiler
 from auvsym.validation import c_comment_text, check_name
 
 __all__ = ["CodegenError", "CompilerError", "GeneratedController", "generate", "compile_shared",
@@ -172,10 +172,21 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
     }
 
 
-def compile_shared(gen, check=True):
+def compile_shared(gen, check=True, cached=False):
     """Build ``<prefix>.so`` from the generated C and the API with the system
     compiler (strict flags, warnings are errors) and check that
     ``casadi.external`` loads it and agrees with the CasADi Function.
+
+    The library is cached by the SHA-256 of its sources, flags and compiler
+    (`auvsym.toolchain.cached_library`): the same controller is compiled
+    once per machine and cache, whoever asks for it.
+
+    Parameters
+    ----------
+    cached : bool
+        Return the library's path in the cache (content-addressed: the same
+        in every process and for every output directory, so that code linked
+        against it is cached too) instead of its copy in ``gen.out_dir``.
 
     Returns
     -------
@@ -187,15 +198,22 @@ def compile_shared(gen, check=True):
     CompilerError
     """
     so = gen.out_dir / f"{gen.prefix}.so"
-    objs = []
-    with tempfile.TemporaryDirectory() as build:
-        for src, flags in ((gen.files["c"], GENERATED_C_FLAGS), (gen.files["api_c"], C_FLAGS)):
-            obj = Path(build) / (src.stem + ".o")
+    sources = ((gen.files["c"], GENERATED_C_FLAGS), (gen.files["api_c"], C_FLAGS))
+    key = "\0".join([*(f"{' '.join(flags)}\0{src.read_text()}" for src, flags in sources),
+                     gen.files["h"].read_text(), gen.files["api_h"].read_text(), find_compiler()])
+
+    def build(target):
+        objs = []
+        for src, flags in sources:
+            obj = target.parent / (src.stem + ".o")
             run_compiler([*flags, "-fPIC", "-c", str(src), "-o", str(obj)])
             objs.append(str(obj))
-        linked = Path(build) / so.name
-        run_compiler(["-shared", *objs, "-o", str(linked), "-lm"])
-        atomic_write(so, linked.read_bytes())  # a unique temporary next to `so`, then renamed
+        run_compiler(["-shared", *objs, "-o", str(target), "-lm"])
+
+    library = cached_library(so.name, key, build)
+    atomic_write(so, library.read_bytes())  # a unique temporary next to `so`, then renamed
+    if cached:
+        so = library
     if check:
         ext = ca.external(gen.prefix, str(so))
         rng = np.random.default_rng(0)
