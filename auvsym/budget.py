@@ -23,21 +23,15 @@ MAX_STEPS = 10 ** 12
 #: Bytes of one saved record value (float64) and copies of the saved records
 #: held at once (chunks, stacked array, unpacked arrays).
 _RECORD_COPIES = 3
-#: Building a monolithic fleet step (distributed observers, and the fleet
-#: Lyapunov functions of verification): base, per agent and per pair of
-#: agents (the pairwise formation error of eq. (4) is one expression per
-#: pair), bytes.
+#: Building the fleet Lyapunov functions of verification (one expression of
+#: the fleet): base, per agent and per pair of agents, bytes; and seconds.
 _BUILD_BASE, _BUILD_AGENT, _BUILD_PAIR = 90e6, 2e6, 0.85e3
-#: Building a monolithic step: seconds per agent and per pair.
 _BUILD_S_AGENT, _BUILD_S_PAIR = 2e-3, 6e-5
-#: The mapped step (exact observers): base and per-agent bytes, and seconds
-#: to build and compile it (independent of the fleet).
+#: The mapped step: base and per-agent bytes, and seconds to build and
+#: compile it (independent of the fleet).
 _MAPPED_BASE, _MAPPED_AGENT, _MAPPED_COMPILE_S = 150e6, 50e3, 3.0
 #: Seconds per agent-step, stepped by the CasADi VM and compiled.
 _STEP_S_VM, _STEP_S_COMPILED = 40e-6, 4e-6
-#: Compiling the monolithic chunk: seconds per pair of agents (about 40 s at
-#: n = 30), and bytes per agent of the compiler.
-_COMPILE_S_PAIR, _COMPILE_AGENT = 0.09, 50e6
 #: Verification: bytes and seconds per agent per fleet sample.
 _VERIFY_BYTES, _VERIFY_S = 4e3, 30e-6
 
@@ -98,7 +92,7 @@ def _check(estimate, key):
     return estimate
 
 
-def estimate_simulation(n, steps, save_every, compiled, key="simulation", mapped=False):
+def estimate_simulation(n, steps, save_every, compiled, key="simulation"):
     """Estimate a simulation; raise `BudgetError` if it cannot fit in memory.
 
     Parameters
@@ -111,8 +105,6 @@ def estimate_simulation(n, steps, save_every, compiled, key="simulation", mapped
         Steps per saved sample.
     compiled : bool
         Whether the chunk loop is compiled.
-    mapped : bool
-        Whether the step is the mapped one (`auvsym.fleet_step.MappedFleetStep`).
     key : str
         Names the setting in a refusal (e.g. ``"simulation.duration = 1e9"``).
 
@@ -124,21 +116,10 @@ def estimate_simulation(n, steps, save_every, compiled, key="simulation", mapped
         raise BudgetError(f"{key}: {steps:.4g} control steps; at most {MAX_STEPS:.0e} are supported "
                           f"(about {_duration(_STEP_S_COMPILED * n * steps)} of stepping alone). Refused before "
                           f"starting: shorten the run or lengthen the control period")
-    pairs = n * (n - 1) / 2
     record = 9 + 45 * n
     saved = steps / max(1, save_every)
-    memory = 8.0 * record * saved * _RECORD_COPIES
-    if mapped:
-        memory += _MAPPED_BASE + _MAPPED_AGENT * n
-        seconds = _MAPPED_COMPILE_S + (_STEP_S_COMPILED if compiled else _STEP_S_VM) * n * steps
-    else:
-        memory += _BUILD_BASE + _BUILD_AGENT * n + _BUILD_PAIR * pairs
-        seconds = _BUILD_S_AGENT * n + _BUILD_S_PAIR * pairs
-        if compiled:
-            memory += _COMPILE_AGENT * n
-            seconds += _COMPILE_S_PAIR * pairs + _STEP_S_COMPILED * n * steps
-        else:
-            seconds += _STEP_S_VM * n * steps
+    memory = 8.0 * record * saved * _RECORD_COPIES + _MAPPED_BASE + _MAPPED_AGENT * n
+    seconds = _MAPPED_COMPILE_S + (_STEP_S_COMPILED if compiled else _STEP_S_VM) * n * steps
     est = Estimate(f"simulation of {n} agents, {steps:.4g} steps, {saved:.4g} saved samples", memory, seconds)
     return _check(est, key)
 

@@ -15,8 +15,8 @@ At each control step ``t_k = k dt`` (zero-order hold):
 
 `MappedFleetStep` assembles the step from per-agent and per-edge Functions
 under ``map`` (its code does not grow with the fleet; what `simulate` runs);
-`FleetStep` builds it as one expression of the fleet (the distributed
-observers, and the reference the mapped step is tested against). Running the
+`FleetStep` builds it as one expression of the fleet (the reference the
+mapped step is tested against). Running the
 ``mapaccum`` chunks is `auvsym.simulation`'s job.
 """
 
@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import FleetClosedLoop, per_agent
-from .kinematics import J, rotation
+from .kinematics import PITCH_LIMIT, J, rotation
 from .errors import AuvsymError
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
 from .observers import ObserverNetwork
@@ -37,7 +37,34 @@ from .quantizers import hysteresis_step
 from .summary import METRICS
 from .toolchain import compile_function, compiler_available
 
-__all__ = ["FleetStep"]
+__all__ = ["FleetStep", "MappedFleetStep", "SANITY", "PAIRWISE_MAX", "block_length"]
+
+#: States beyond these are divergence: |e1_i| (m), |nu_i| (m/s, rad/s).
+SANITY = {"e1": 1e4, "nu": 1e3}
+#: Most steps of a block (`FleetStep.block_runner`): its noise input is nw x length.
+BLOCK_MAX = 1000
+#: Unrolled step calls per level of a block's ``mapaccum`` tower (CasADi's
+#: "base"; its default 10 nests four levels for 2 000 steps, each copying
+#: every step's state again).
+BLOCK_BASE = 100
+
+
+def block_length(save_every, nw, limit=BLOCK_MAX):
+    """Steps of a block: the largest divisor of `save_every` that is at most
+    `limit` and whose noise input (``nw`` per step) stays below 2^20 doubles,
+    so that every saved step starts a block."""
+    cap = max(1, min(limit, (1 << 20) // max(nw, 1)))
+    return max(d for d in range(1, min(save_every, cap) + 1) if save_every % d == 0)
+
+
+def out_of_bounds(x, tau, e1_norm):
+    """1 where an agent's state left the `SANITY` bounds (a non-finite pose,
+    velocity or force, ``|e1| > SANITY["e1"]``, ``|nu| > SANITY["nu"]``, or
+    ``|pitch| >= PITCH_LIMIT``), else 0: the test `auvsym.simulation`
+    applies to the records, evaluated inside the step."""
+    total = ca.sum1(x) + ca.sum1(tau)
+    return ca.logic_or(ca.logic_or(ca.logic_not(total - total == 0), e1_norm > SANITY["e1"]),
+                       ca.logic_or(ca.norm_2(x[6:12]) > SANITY["nu"], ca.fabs(x[4]) >= PITCH_LIMIT))
 
 
 class FleetStep:
@@ -90,9 +117,10 @@ class FleetStep:
                                           scenario.observer.nu) if self.distributed else None)
         self.n_obs = self.observers.state_size if self.distributed else 0
         self.n_edges = sum(len(scenario.graph.neighbors(i)) for i in range(n))
-        # state z = [x (12n), q (6n), obs, k, tau_peak (6n), switches (6n), ss maxima (5)]
+        # state z = [x (12n), q (6n), obs, k, tau_peak (6n), switches (6n), ss maxima (5),
+        # first step out of bounds (-1: none)]
         sizes = [("x", 12 * n), ("q", 6 * n), ("obs", self.n_obs), ("k", 1), ("tau_peak", 6 * n),
-                 ("switches", 6 * n), ("ss", len(METRICS))]
+                 ("switches", 6 * n), ("ss", len(METRICS)), ("bad", 1)]
         self.slices, k = {}, 0
         for name, size in sizes:
             self.slices[name] = slice(k, k + size)
@@ -126,13 +154,29 @@ class FleetStep:
         acc_z = ca.vertcat(z[S["tau_peak"]], z[S["switches"]], z[S["ss"]])
         force_z, q_z, acc_next, scalars, e1_z, e2_z = actuate(xz, tz, ca.vertcat(*taus), ca.vertcat(*evs),
                                                              z[S["q"]], w[0:6 * n], acc_z)
-        z_next = ca.vertcat(plant(xz, force_z), q_z, obs_n, kz + 1, acc_next)
         states = self.loop.split(xz)
+        flags = [out_of_bounds(x_i, tau_i, ca.norm_2(e)) for x_i, tau_i, e in
+                 zip(per_agent(xz, 12, n), taus, per_agent(e1_z, 3, n))]
+        z_next = ca.vertcat(plant(xz, force_z), q_z, obs_n, kz + 1, acc_next,
+                            _first_flag(z[S["bad"]], kz, ca.mmax(ca.vertcat(*flags))))
         parts = {"eta": [eta for eta, _ in states], "nu": [nu for _, nu in states],
                  "tau": taus, "q_tau": per_agent(q_z, 6, n), "e1": per_agent(e1_z, 3, n),
                  "e2": per_agent(e2_z, 3, n), "e_v": evs, "estimate": per_agent(refs_all, 9, n)}
         record = ca.vertcat(tz, *[ca.vertcat(*parts[name]) for name, _ in self.record_fields], scalars)
+        return self._functions(z, w, z_next, record)
+
+    def _functions(self, z, w, z_next, record):
+        """The step, and its state part alone (``fleet_state_step(z, w) ->
+        z_next``, without the records), from the same expressions."""
+        self._state_step = ca.Function("fleet_state_step", [z, w], [z_next], ["z", "w"], ["z_next"])
         return ca.Function("fleet_step", [z, w], [z_next, record], ["z", "w"], ["z_next", "record"])
+
+    def state_step_function(self):
+        """``ca.Function`` ``fleet_state_step(z, w) -> z_next``: the step
+        without its records (no Lyapunov functions, no record vector)."""
+        if getattr(self, "_state_step", None) is None:
+            self.step_function()
+        return self._state_step
 
     def _measure(self):
         """SX part before the controllers: measurements, consensus, references,
@@ -234,11 +278,36 @@ class FleetStep:
             return compile_function(f, self._jit_dir(), self.libraries)
         return f
 
+    def block_runner(self, blocks, length, compiled=True):
+        """`blocks` blocks of `length` steps: ``(z, w (nw, blocks length)) ->
+        (z after them, records (nrec, blocks))``, the record of each block's
+        first step only.
+
+        The other steps run `state_step_function` (no records), so a chunk
+        computes and copies the records it keeps, not one per step. Compiled
+        in "chunk" mode (when `compiled`); otherwise run by CasADi.
+        """
+        step, state = self.step_function(), self.state_step_function()
+        z, wb = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw * length)
+        W = ca.reshape(wb, self.nw, length)
+        z_end, rec = step(z, W[:, 0])
+        if length > 1:
+            inner = state.mapaccum("fleet_block_steps", length - 1, {"base": BLOCK_BASE})
+            z_end = inner(z_end, W[:, 1:])[:, -1]
+        block = ca.Function("fleet_block", [z, wb], [z_end, rec])
+        Z, Wc = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw, blocks * length)
+        zs, recs = block.mapaccum("fleet_blocks", blocks)(Z, ca.reshape(Wc, self.nw * length, blocks))
+        f = ca.Function(f"fleet_chunk_{blocks}x{length}", [Z, Wc], [zs[:, -1], recs])
+        if self.jit == "chunk" and compiled:
+            return compile_function(f, self._jit_dir(), self.libraries)
+        return f
+
     def initial_state(self, x0=None):
         """``z(0)``: the scenario's initial poses and velocities (or `x0`),
         quantizer outputs 0, observer estimates at the reference at t = 0."""
         z = np.zeros(self.nz)
         z[self.slices["x"]] = self.loop.initial_state if x0 is None else np.asarray(x0, dtype=float)
+        z[self.slices["bad"]] = -1
         if self.distributed:
             z[self.slices["obs"]] = self.observers.initial_state()
         return z
@@ -272,14 +341,12 @@ class MappedFleetStep(FleetStep):
     its size and compile time do not grow with the fleet. Only the graph's
     own data (edge index lists, the sparse incidence) grows with it. Agents
     are grouped by vehicle content; each group's controller and plant are
-    mapped over its agents. Observers must be ``"exact"`` (the distributed
-    observers use `FleetStep`).
+    mapped over its agents; the distributed observers are mapped over the
+    edges (`auvsym.observers.ObserverNetwork.mapped_rhs`).
     """
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        if self.distributed:
-            raise AuvsymError("MappedFleetStep needs observer.mode = 'exact' (use FleetStep)")
         if self.jit != "off":  # the whole chunk is compiled, with or without C controllers
             self.jit = "chunk" if self.integrator in FIXED_STEP else "off"
         g = self.scenario.graph
@@ -291,13 +358,17 @@ class MappedFleetStep(FleetStep):
 
     # ----- per-agent and per-edge Functions ---------------------------------------
     def _agent_errors(self):
-        """``errors(x_i, ref, att, d_i) -> (e1_i, e2_i, e1_dot_i)``, eqs. (12)-(13)."""
+        """``errors(x_i, ref, att, d_i) -> (e1_i, e2_i, e1_dot_i)``, eqs. (12)-(13).
+
+        Under the logarithmic quantizer the consensus rate is 0 and ``e1_dot``
+        is not used: the third output is then ``e1`` again, and the rotation
+        it would cost (three sines and cosines an agent a step) is not formed."""
         x, d = ca.SX.sym("x", 12), ca.SX.sym("d", 3)
         ref, att = ca.SX.sym("ref", 9), ca.SX.sym("att", 9)
         eta, nu = x[0:6], x[6:12]
         e1 = eta[0:3] - ref[0:3] - d
         e2 = eta[3:6] - att[0:3]
-        e1_dot = ca.mtimes(rotation(eta[3:6]), nu[0:3]) - ref[3:6]
+        e1_dot = e1 if self.loop.quantized else ca.mtimes(rotation(eta[3:6]), nu[0:3]) - ref[3:6]
         return ca.Function("agent_errors", [x, ref, att, d], [e1, e2, e1_dot])
 
     def _edge(self):
@@ -366,15 +437,26 @@ class MappedFleetStep(FleetStep):
         ref, att = sc.reference.function(t)
         E1, E2, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, self.offsets)
         C, Crate = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)))
-        Tau, Ev = self._control(X, C, Crate, ref, att)
+        obs_next, refs = z[S["obs"]], ref
+        if self.distributed:  # each controller gets its own estimates (19)-(22); one Euler step
+            obs_dot, refs = self.observers.mapped_rhs(z[S["obs"]], ref)
+            obs_next = z[S["obs"]] + dt * obs_dot
+        Tau, Ev = self._control(X, C, Crate, refs, att)
         Q, Force, Peak, Sw = self._actuate_all(Tau, z, w)
         X_next = self._plant_all(X, Force)
         scalars = self._scalars(t, E1, E2, Ev, z[S["ss"]])
-        z_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), z[S["obs"]], z[S["k"]] + 1, ca.vec(Peak), ca.vec(Sw),
-                            scalars["ss"])
-        parts = {"eta": X[0:6, :], "nu": X[6:12, :], "tau": Tau, "q_tau": Q, "e1": E1, "e2": E2, "e_v": Ev}
+        flag = ca.mmax(self._sanity().map(n, "serial")(X, Tau, scalars["e1_norms"]))
+        z_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, z[S["k"]] + 1, ca.vec(Peak), ca.vec(Sw),
+                            scalars["ss"], _first_flag(z[S["bad"]], z[S["k"]], flag))
+        parts = {"eta": X[0:6, :], "nu": X[6:12, :], "tau": Tau, "q_tau": Q, "e1": E1, "e2": E2, "e_v": Ev,
+                 "estimate": refs}
         record = ca.vertcat(t, *[ca.vec(parts[name]) for name, _ in self.record_fields], scalars["values"])
-        return ca.Function("fleet_step", [z, w], [z_next, record], ["z", "w"], ["z_next", "record"])
+        return self._functions(z, w, z_next, record)
+
+    def _sanity(self):
+        """``sanity(x_i, tau_i, |e1_i|) -> 0 or 1`` (`out_of_bounds`)."""
+        x, tau, e1n = ca.SX.sym("x", 12), ca.SX.sym("tau", 6), ca.SX.sym("e1n")
+        return ca.Function("agent_sanity", [x, tau, e1n], [out_of_bounds(x, tau, e1n)])
 
     def _consensus(self, E1, E1dot, W):
         """``sum_j a_ij Q(e1i - e1j + w_ij)`` and its rate for every agent, (3, n) each:
@@ -426,7 +508,7 @@ class MappedFleetStep(FleetStep):
                              ca.norm_2(ca.sum2(E1) / n))
         in_ss = t >= 0.9 * self.duration - 0.5 * self.dt
         ss = ca.if_else(in_ss, ca.fmax(ss_prev, metrics), ss_prev)
-        return {"ss": ss, "values": ca.vertcat(V1, V2, V3, metrics)}
+        return {"ss": ss, "values": ca.vertcat(V1, V2, V3, metrics), "e1_norms": n1}
 
     def _formation(self, E1):
         """max over pairs of |e1i - e1j| (eq. 4) every step while n <= `PAIRWISE_MAX`;
@@ -439,6 +521,12 @@ class MappedFleetStep(FleetStep):
         a, b = ca.SX.sym("a", 3), ca.SX.sym("b", 3)
         dist = ca.Function("pair_distance", [a, b], [ca.norm_2(a - b)]).map(len(pairs), "serial")
         return ca.mmax(dist(E1[:, [i for i, _ in pairs]], E1[:, [j for _, j in pairs]]))
+
+
+def _first_flag(bad, k, flag):
+    """The first step index out of bounds so far: `bad` if set (>= 0), else
+    `k` where `flag`, else -1."""
+    return ca.if_else(bad >= 0, bad, ca.if_else(flag, k, -1))
 
 
 def _outputs(result):

@@ -116,6 +116,97 @@ class ObserverNetwork:
             estimates.append(ca.vertcat(p[i], v[i], dv))
         return ca.vertcat(*x_dot), estimates
 
+    def edges(self):
+        """The directed edges ``(i, j, a_ij)`` in state order: agent after
+        agent, its neighbours in order."""
+        return [(i, j, a) for i in range(self.graph.n) for j, a in self.graph.neighbors(i)]
+
+    @functools.cached_property
+    def indices(self):
+        """Where each part of the state is: ``p`` and ``v`` (3 n each, agent
+        after agent), ``kp_edge`` and ``kv_edge`` (one per directed edge of
+        `edges`), ``kp`` and ``kv`` (``k_i``, one per agent)."""
+        offsets, _ = self._layout
+        idx = {name: [] for name in ("p", "v", "kp_edge", "kv_edge", "kp", "kv")}
+        for i, o in enumerate(offsets):
+            deg = len(self.graph.neighbors(i))
+            idx["p"] += range(o, o + 3)
+            idx["v"] += range(o + 3, o + 6)
+            idx["kp_edge"] += range(o + 6, o + 6 + deg)
+            idx["kv_edge"] += range(o + 6 + deg, o + 6 + 2 * deg)
+            idx["kp"].append(o + 6 + 2 * deg)
+            idx["kv"].append(o + 7 + 2 * deg)
+        return idx
+
+    def mapped_rhs(self, x, ref):
+        """`rhs` on MX, as a per-edge and a per-pinned-agent Function under
+        ``map`` with the sums gathered by a sparse product: generated code
+        whose size does not grow with the fleet.
+
+        The same arithmetic as `rhs`, every sum in the same order (the pinned
+        term, then the edges in order), so the same values; only the sign of
+        a zero may differ (``0 + (-0)`` is ``+0``, where `rhs` folds the
+        zero away).
+
+        Parameters
+        ----------
+        x : casadi MX, shape (state_size,)
+        ref : casadi MX, shape (9,)
+
+        Returns
+        -------
+        x_dot : casadi MX, shape (state_size,)
+        estimates : casadi MX, shape (9, n)
+        """
+        n, idx, edges = self.graph.n, self.indices, self.edges()
+        P, V = ca.reshape(x[idx["p"]], 3, n), ca.reshape(x[idx["v"]], 3, n)
+        pinned = [i for i in range(n) if self.pinned[i]]
+        src, dst = [i for i, _, _ in edges], [j for _, j, _ in edges]
+        terms = []
+        if pinned:
+            tp, tv, dkp_pin, dkv_pin = self._pinned_term().map(len(pinned), "serial")(
+                P[:, pinned], V[:, pinned], x[[idx["kp"][i] for i in pinned]].T,
+                x[[idx["kv"][i] for i in pinned]].T, ref)
+            terms.append((tp, tv))
+        if edges:
+            ep, ev, dkp_edge, dkv_edge = self._edge_term().map(len(edges), "serial")(
+                P[:, src], P[:, dst], V[:, src], V[:, dst], x[idx["kp_edge"]].T, x[idx["kv_edge"]].T,
+                ca.DM([[a for _, _, a in edges]]))
+            terms.append((ep, ev))
+        # column i of the gather sums agent i's pinned term, then its edges in order
+        rows = list(range(len(pinned))) + [len(pinned) + e for e in range(len(edges))]
+        gather = ca.DM(ca.Sparsity.triplet(len(rows), n, rows, pinned + src), 1.0)
+        dP = ca.mtimes(ca.horzcat(*[t[0] for t in terms]), gather)
+        dV = ca.mtimes(ca.horzcat(*[t[1] for t in terms]), gather)
+        x_dot = ca.MX(self.state_size, 1)
+        x_dot[idx["p"]] = ca.vec(dP)
+        x_dot[idx["v"]] = ca.vec(dV)
+        if edges:
+            x_dot[idx["kp_edge"]] = dkp_edge.T
+            x_dot[idx["kv_edge"]] = dkv_edge.T
+        if pinned:
+            x_dot[[idx["kp"][i] for i in pinned]] = dkp_pin.T
+            x_dot[[idx["kv"][i] for i in pinned]] = dkv_pin.T
+        return x_dot, ca.vertcat(P, V, dV)
+
+    def _pinned_term(self):
+        """``(p_i, v_i, k_i^p, k_i^v, ref) -> (-k_i^p sign(p_i - eta1d), -k_i^v sign(v_i - eta1d_dot),
+        k_i^p', k_i^v')`` of a pinned agent (b_i = 1)."""
+        p, v, r = ca.SX.sym("p", 3), ca.SX.sym("v", 3), ca.SX.sym("ref", 9)
+        kp, kv = ca.SX.sym("kp"), ca.SX.sym("kv")
+        return ca.Function("observer_pinned", [p, v, kp, kv, r],
+                           [-kp * ca.sign(p - r[0:3]), -kv * ca.sign(v - r[3:6]),
+                            self.gain * ca.norm_1(p - r[0:3]), self.gain * ca.norm_1(v - r[3:6])])
+
+    def _edge_term(self):
+        """``(p_i, p_j, v_i, v_j, k_ij^p, k_ij^v, a_ij) -> (-k_ij^p a_ij sign(p_i - p_j),
+        -k_ij^v a_ij sign(v_i - v_j), k_ij^p', k_ij^v')`` of one directed edge."""
+        pi, pj, vi, vj = (ca.SX.sym(s, 3) for s in ("pi", "pj", "vi", "vj"))
+        kp, kv, a = ca.SX.sym("kp"), ca.SX.sym("kv"), ca.SX.sym("a")
+        return ca.Function("observer_edge", [pi, pj, vi, vj, kp, kv, a],
+                           [-(kp * a * ca.sign(pi - pj)), -(kv * a * ca.sign(vi - vj)),
+                            self.gain * ca.norm_1(pi - pj), self.gain * ca.norm_1(vi - vj)])
+
     @functools.cached_property
     def function(self):
         """``ca.Function`` ``observers(x, ref) -> (x_dot, estimates)``;

@@ -19,7 +19,7 @@ import numpy as np
 
 from .budget import LONG_RUN_S, estimate_simulation
 from .errors import AuvsymError, AuvsymRuntimeError
-from .fleet_step import FleetStep, MappedFleetStep
+from .fleet_step import SANITY, MappedFleetStep, block_length
 from .kinematics import PITCH_LIMIT
 from .simulation_files import OUTPUT_FILES, check_outputs, write_outputs
 from .summary import Divergence, SimulationResult, build_summary
@@ -34,8 +34,6 @@ JIT_MIN_STEPS = 60_000
 #: A chunk's cost grows with the fleet, so large fleets step fewer steps per
 #: chunk; the Python overhead per chunk stays negligible against its work.
 CHUNK_DOUBLES = 2 ** 21
-#: States beyond these are divergence: |e1_i| (m), |nu_i| (m/s, rad/s).
-SANITY = {"e1": 1e4, "nu": 1e3}
 
 
 class DivergenceError(AuvsymRuntimeError):
@@ -96,8 +94,7 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     steps, dt, duration, save_every, jit = run.steps, run.dt, run.duration, run.save_every, run.jit
     say(f"building the closed-loop step of {scenario.n} agents")
     with _private_dir("auvsym-jit-") as jit_dir:
-        step_class = FleetStep if scenario.observer.mode == "distributed" else MappedFleetStep
-        sim = step_class(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
+        sim = MappedFleetStep(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
         sim.jit_dir = jit_dir
         return _run(sim, scenario, steps, dt, save_every, chunk, x0, progress)
 
@@ -145,8 +142,7 @@ def plan(scenario, duration=None, dt=None, save_every=None, jit=None, compiled=F
         # the CasADi Functions: from JIT_MIN_STEPS, where compiling pays for itself
         jit = (compiled or steps_exact >= JIT_MIN_STEPS) and compiler_available()
     estimate = estimate_simulation(scenario.n, steps_exact, save_every, bool(jit) and compiled,
-                                   key=f"duration {duration:g} s at dt {dt:g} s",
-                                   mapped=scenario.observer.mode != "distributed")
+                                   key=f"duration {duration:g} s at dt {dt:g} s")
     return RunPlan(int(round(steps_exact)), dt, duration, save_every, bool(jit), estimate)
 
 
@@ -162,29 +158,38 @@ def _private_dir(prefix):
 
 
 def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
-    """The chunk loop of `simulate`."""
+    """The chunk loop of `simulate`.
+
+    A chunk is a number of blocks (`FleetStep.block_runner`) whose first steps
+    are the saved ones: the steps in between compute no records. The step
+    itself marks the first step out of bounds (`auvsym.fleet_step.out_of_bounds`);
+    a chunk so marked is run again from its start, step by step with every
+    record, to find and describe that step exactly as the saved records would.
+    """
     step = sim.step_function()
-    per_step = sim.nz + step.size1_out(1) + step.sz_w()  # doubles a chunk holds per step
-    chunk = max(1, min(chunk, steps, CHUNK_DOUBLES // per_step))
+    length = block_length(save_every, sim.nw)
+    per_block = sim.nz + step.size1_out(1) + sim.nw * length + step.sz_w()  # doubles a chunk holds per block
+    blocks = max(1, min(-(-chunk // length), steps // length, CHUNK_DOUBLES // per_block))
     runners = {}
     rng = np.random.default_rng(scenario.disturbance.seed if scenario.disturbance else 0)
     z = sim.initial_state(x0)
     saved, done, start = [], 0, time.perf_counter()
     diverged = None
     while done < steps:
-        k = min(chunk, steps - done)
-        if k not in runners:
-            # only the full chunk size is compiled; a shorter last chunk runs in CasADi
-            runners[k] = _BufferedRunner(sim.chunk_runner(step, k, compiled=k == chunk), sim, k)
-        z_last, rec = runners[k](z, _noise(rng, scenario, sim, k))
-        bad = _first_bad(sim, rec)
-        keep = np.arange(done, done + k) % save_every == 0
-        if bad is not None:
-            keep[bad:] = False
-            saved.append(rec[:, keep])
-            diverged = (done + bad, rec, bad)
+        k = min(blocks * length, steps - done)
+        b = k // length if k % length == 0 else 0  # 0: a tail shorter than a block, step by step
+        if (b, k) not in runners:
+            # only the full chunk is compiled; a shorter last chunk runs in CasADi
+            f = (sim.block_runner(b, length, compiled=b == blocks) if b
+                 else sim.chunk_runner(step, k, compiled=False))
+            runners[b, k] = _BufferedRunner(f, sim)
+        w = _noise(rng, scenario, sim, k)
+        z_last, rec = runners[b, k](z, w)
+        if z_last[sim.slices["bad"]][0] >= 0:
+            diverged = _retrace(sim, step, z, w, done, int(z_last[sim.slices["bad"]][0]), save_every, saved)
             break
-        saved.append(rec[:, keep])
+        first = np.arange(done, done + k, length if b else 1)  # the step of each record
+        saved.append(rec[:, first % save_every == 0])
         z = z_last.copy()
         done += k
         if progress:
@@ -195,24 +200,39 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     acc = {name: z[sim.slices[name]] for name in ("tau_peak", "switches", "ss")}
     if diverged is None:
         return SimulationResult(scenario, data, build_summary(scenario, sim, data, acc, steps, wall, True), True)
-    k_bad, rec, j = diverged
-    agent, what = _diagnose(sim, rec[:, j])
-    summary = build_summary(scenario, sim, data, acc, done, wall, False, Divergence(k_bad * dt, agent, what))
+    k_bad, col = diverged
+    agent, what = _diagnose(sim, col)
+    summary = build_summary(scenario, sim, data, acc, k_bad, wall, False, Divergence(k_bad * dt, agent, what))
     who = f"agent {agent}" if agent else "the fleet"
     raise DivergenceError(f"simulation diverged at t = {k_bad * dt:.6g} s, {who}: {what}",
                           SimulationResult(scenario, data, summary, False))
 
 
-class _BufferedRunner:
-    """Calls a chunk Function through ``Function.buffer()``: CasADi reads and
-    writes NumPy memory directly, no conversion per chunk."""
+def _retrace(sim, step, z, w, done, k_flag, save_every, saved):
+    """Run a chunk that went out of bounds again from its start `z`, step by
+    step up to the marked step `k_flag`, with every record (in CasADi: the
+    same arithmetic as the compiled chunk). Appends the saved records before
+    the bad step to `saved`; returns ``(bad step, its record column)``."""
+    m = k_flag - done + 1
+    _, rec = _BufferedRunner(sim.chunk_runner(step, m, compiled=False), sim)(z, w[:, :m])
+    j = _first_bad(sim, rec)
+    j = m - 1 if j is None else j  # the records' own test agrees but for rounding at a bound
+    keep = (np.arange(done, done + j) % save_every) == 0
+    saved.append(rec[:, :j][:, keep])
+    return done + j, rec[:, j]
 
-    def __init__(self, f, sim, k):
+
+class _BufferedRunner:
+    """Calls a chunk Function ``(z, w (nw, k)) -> (z_end, records (nrec, r))``
+    through ``Function.buffer()``: CasADi reads and writes NumPy memory
+    directly, no conversion per chunk."""
+
+    def __init__(self, f, sim):
         self.buf, self.trigger = f.buffer()
         self.z = np.zeros(sim.nz)
-        self.w = np.zeros((k, sim.nw))          # column-major (nw, k)
+        self.w = np.zeros((f.size2_in(1), sim.nw))   # column-major (nw, k)
         self.z_out = np.zeros(sim.nz)
-        self.rec = np.zeros((k, f.size1_out(1)))  # column-major (nrec, k)
+        self.rec = np.zeros((f.size2_out(1), f.size1_out(1)))  # column-major (nrec, r)
         self.buf.set_arg(0, memoryview(self.z))
         self.buf.set_arg(1, memoryview(self.w))
         self.buf.set_res(0, memoryview(self.z_out))

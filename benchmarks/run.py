@@ -133,7 +133,7 @@ def _step_runner(sc, lib, steps, jit=True, mapped=False):
     if mapped:
         steps = max(1, min(steps, CHUNK_DOUBLES // (sim.nz + step.size1_out(1) + step.sz_w())))
     t0 = time.perf_counter()
-    run = _BufferedRunner(sim.chunk_runner(step, steps), sim, steps)
+    run = _BufferedRunner(sim.chunk_runner(step, steps), sim)
     compile_s = time.perf_counter() - t0
     z, w = sim.initial_state(), np.zeros((sim.nw, steps))
     run(z, w)  # warm up

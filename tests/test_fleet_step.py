@@ -28,7 +28,7 @@ def run_chunk(cls, sc, steps, controllers=None, libraries=None, jit=False, chunk
     chunks of `chunk` steps, with the scenario's noise stream."""
     sim = cls(sc, controllers, "c" if libraries else "casadi", jit=jit, libraries=libraries,
               duration=steps * sc.simulation.dt)
-    run = _BufferedRunner(sim.chunk_runner(sim.step_function(), chunk), sim, chunk)
+    run = _BufferedRunner(sim.chunk_runner(sim.step_function(), chunk), sim)
     rng, z, records = np.random.default_rng(7), sim.initial_state(), []
     for _ in range(steps // chunk):
         z, rec = run(z, _noise(rng, sc, sim, chunk))
@@ -60,9 +60,22 @@ def unquantized(sc):
     return sc.with_changes(measurement=MeasurementQuantizer("none", 0.0, 0.01), input=InputQuantizer("none", 0.0, 0.02))
 
 
-@pytest.mark.parametrize("which", ["paper", "heterogeneous", "unquantized", "collocation"])
+def distributed(sc, pinned=(0,)):
+    """`sc` with the distributed observers (19)-(22), the `pinned` agents (0-based) seeing the reference."""
+    from auvsym.scenario import ObserverSettings
+    agents = tuple(dataclasses.replace(a, pinned=i in pinned) for i, a in enumerate(sc.agents))
+    return sc.with_changes(agents=agents, observer=ObserverSettings("distributed", 1.0))
+
+
+@pytest.mark.parametrize("which", ["paper", "heterogeneous", "unquantized", "collocation", "distributed",
+                                   "distributed-heterogeneous"])
 def test_mapped_step_equals_the_monolithic_bit_for_bit(tmp_path, which):
+    # array_equal compares values: with the distributed observers a zero may
+    # differ in sign (0 + (-0) in the gathered sums, folded away in the
+    # one-expression step; see ObserverNetwork.mapped_rhs)
     sc = {"paper": lambda: load_scenario("paper"), "heterogeneous": lambda: heterogeneous(tmp_path),
+          "distributed": lambda: distributed(load_scenario("paper")),
+          "distributed-heterogeneous": lambda: distributed(heterogeneous(tmp_path), pinned=(1, 3)),
           "unquantized": lambda: unquantized(load_scenario("paper")),
           "collocation": lambda: load_scenario("paper").with_changes(
               simulation=dataclasses.replace(load_scenario("paper").simulation, integrator="collocation"))}[which]()
@@ -100,12 +113,14 @@ def ring(n):
                                                                       [1.0] * n))
 
 
-def generated_code_size(n, tmp_path):
-    """Bytes of the generated C of a chunk of steps, without its static data
-    arrays (the graph's index lists and sparsity patterns, which are the
-    graph itself and grow with it)."""
-    sim = MappedFleetStep(ring(n), jit=False)
-    f = sim.chunk_runner(sim.step_function(), 10, compiled=False)
+def generated_code_size(n, tmp_path, blocks, observers=False):
+    """Bytes of the generated C of a chunk of steps (`blocks`: as `simulate`
+    runs it, else with a record every step), without its static data arrays
+    (the graph's index lists and sparsity patterns, which are the graph
+    itself and grow with it)."""
+    sim = MappedFleetStep(distributed(ring(n)) if observers else ring(n), jit=False)
+    f = (sim.block_runner(3, 100, compiled=False) if blocks
+         else sim.chunk_runner(sim.step_function(), 10, compiled=False))
     cg = ca.CodeGenerator(f"chunk{n}.c", {"with_header": False, "verbose": False})
     cg.add(f)
     cg.generate(str(tmp_path) + "/")
@@ -114,8 +129,10 @@ def generated_code_size(n, tmp_path):
     return len(text) - sum(map(len, data))
 
 
-def test_generated_code_does_not_grow_with_the_fleet(tmp_path):
-    small, large = generated_code_size(3, tmp_path), generated_code_size(300, tmp_path)
+@pytest.mark.parametrize("blocks, observers", [(True, False), (False, False), (True, True)])
+def test_generated_code_does_not_grow_with_the_fleet(tmp_path, blocks, observers):
+    small = generated_code_size(3, tmp_path, blocks, observers)
+    large = generated_code_size(300, tmp_path, blocks, observers)
     # the only growth left is in the digits of work-vector offsets and map sizes
     assert abs(large - small) / small < 0.05, (small, large)
 
@@ -134,14 +151,22 @@ def test_formation_error_on_samples_is_the_pairwise_maximum():
     assert formation_error(e1).tolist() == [5.0, 2.0]
 
 
-@needs_cc
-def test_a_second_compile_of_the_same_chunk_comes_from_the_cache(tmp_path, monkeypatch):
-    from auvsym.toolchain import compile_function
+@pytest.fixture
+def compiler_log(tmp_path, monkeypatch):
+    """$CC set to the real compiler with each call logged: the log file."""
     log = tmp_path / "calls.log"
-    cc = tmp_path / "cc-logging"  # the real compiler, each call logged
+    cc = tmp_path / "cc-logging"
     cc.write_text(f'#!/bin/sh\necho "$@" >> {log}\nexec {shutil.which("cc")} "$@"\n')
     cc.chmod(0o755)
     monkeypatch.setenv("CC", str(cc))
+    log.write_text("")
+    return log
+
+
+@needs_cc
+def test_a_second_compile_of_the_same_chunk_comes_from_the_cache(tmp_path, compiler_log):
+    from auvsym.toolchain import compile_function
+    log = compiler_log
     sim = MappedFleetStep(load_scenario("paper"), jit=False)
     f = sim.chunk_runner(sim.step_function(), 10, compiled=False)
     for d in ("a", "b"):
@@ -157,9 +182,61 @@ def test_a_second_compile_of_the_same_chunk_comes_from_the_cache(tmp_path, monke
 
 
 @needs_cc
-def test_a_compiled_chunk_links_against_libraries_in_a_directory_with_a_comma(tmp_path):
+def test_a_compiled_chunk_links_against_libraries_in_a_directory_with_a_comma(tmp_path, monkeypatch):
+    monkeypatch.setenv("AUVSYM_CACHE", str(tmp_path / "a,b"))  # the controllers are loaded from the cache
     sc = load_scenario("paper")
-    c = compile_controllers(sc, tmp_path / "a,b")
+    c = compile_controllers(sc, tmp_path / "ctrl")
+    assert all("a,b" in lib for lib in c.libraries)
     z1, r1 = run_chunk(MappedFleetStep, sc, 1000, list(c.functions), list(c.libraries), jit=True)
     z2, r2 = run_chunk(MappedFleetStep, sc, 1000, list(c.functions), list(c.libraries), jit=False)
     assert np.array_equal(r1, r2)
+
+
+@pytest.mark.parametrize("cls", [FleetStep, MappedFleetStep])
+def test_blocks_give_the_records_of_their_first_steps_bit_for_bit(tmp_path, cls):
+    # what simulate runs (a record every 100th step, the others without
+    # records) against a record every step: same state, same saved records
+    sc = heterogeneous(tmp_path)
+    z1, r1 = run_chunk(cls, sc, 2000)
+    sim = cls(sc, duration=2000 * sc.simulation.dt, jit=False)
+    run = _BufferedRunner(sim.block_runner(10, 100, compiled=False), sim)
+    rng, z, records = np.random.default_rng(7), sim.initial_state(), []
+    for _ in range(2):
+        z, rec = run(z, _noise(rng, sc, sim, 1000))
+        z = z.copy()
+        records.append(rec.copy())
+    assert np.array_equal(z1, z) and np.array_equal(r1[:, ::100], np.hstack(records))
+    assert z[sim.slices["bad"]] == -1
+
+
+def test_divergence_is_found_at_its_step_whatever_is_saved():
+    # dt = 2e-3 is beyond the largest stable period: the step marks the first
+    # step out of bounds, and the chunk is retraced step by step to it
+    from auvsym.simulation import DivergenceError
+    found = {}
+    for save_every in (1, 64):
+        with pytest.raises(DivergenceError) as exc:
+            simulate(load_scenario("paper"), dt=2e-3, duration=5.0, save_every=save_every, jit=False)
+        found[save_every] = exc.value.result
+    every, sparse = found[1], found[64]
+    assert every.summary.diverged == sparse.summary.diverged
+    assert every.summary.diverged.t < 5.0
+    # the saved samples of the sparse run are those of the dense one
+    assert np.array_equal(every.data["eta"][::64], sparse.data["eta"])
+    assert every.data["t"][-1] + 2e-3 == pytest.approx(every.summary.diverged.t)
+
+
+@needs_cc
+def test_a_second_compile_of_the_controllers_comes_from_the_cache(tmp_path, monkeypatch, compiler_log):
+    log = compiler_log
+    monkeypatch.setenv("AUVSYM_CACHE", str(tmp_path / "cache"))
+    sc = heterogeneous(tmp_path)  # two vehicle types: two libraries
+    first = compile_controllers(sc, tmp_path / "a")
+    calls = len(log.read_text().splitlines())
+    assert calls == 6  # per library: two objects and a link
+    second = compile_controllers(sc, tmp_path / "b")
+    assert len(log.read_text().splitlines()) == calls
+    assert first.libraries == second.libraries and len(set(first.libraries)) == 2
+    assert all(str(tmp_path / "cache") in lib for lib in first.libraries)
+    for d in ("a", "b"):  # each build directory still holds its libraries
+        assert len(list((tmp_path / d).glob("*/*.so"))) == 2
