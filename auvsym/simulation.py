@@ -19,6 +19,7 @@ import numpy as np
 
 from .budget import LONG_RUN_S, estimate_simulation
 from .errors import AuvsymError, AuvsymRuntimeError
+from .evaluation import Buffered
 from .fleet_step import SANITY, MappedFleetStep, block_length
 from .kinematics import PITCH_LIMIT
 from .simulation_files import OUTPUT_FILES, check_outputs, write_outputs
@@ -182,7 +183,7 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
             # only the full chunk is compiled; a shorter last chunk runs in CasADi
             f = (sim.block_runner(b, length, compiled=b == blocks) if b
                  else sim.chunk_runner(step, k, compiled=False))
-            runners[b, k] = _BufferedRunner(f, sim)
+            runners[b, k] = _BufferedRunner(f)
         w = _noise(rng, scenario, sim, k)
         z_last, rec = runners[b, k](z, w)
         if z_last[sim.slices["bad"]][0] >= 0:
@@ -214,7 +215,7 @@ def _retrace(sim, step, z, w, done, k_flag, save_every, saved):
     same arithmetic as the compiled chunk). Appends the saved records before
     the bad step to `saved`; returns ``(bad step, its record column)``."""
     m = k_flag - done + 1
-    _, rec = _BufferedRunner(sim.chunk_runner(step, m, compiled=False), sim)(z, w[:, :m])
+    _, rec = _BufferedRunner(sim.chunk_runner(step, m, compiled=False))(z, w[:, :m])
     j = _first_bad(sim, rec)
     j = m - 1 if j is None else j  # the records' own test agrees but for rounding at a bound
     keep = (np.arange(done, done + j) % save_every) == 0
@@ -222,27 +223,13 @@ def _retrace(sim, step, z, w, done, k_flag, save_every, saved):
     return done + j, rec[:, j]
 
 
-class _BufferedRunner:
-    """Calls a chunk Function ``(z, w (nw, k)) -> (z_end, records (nrec, r))``
-    through ``Function.buffer()``: CasADi reads and writes NumPy memory
-    directly, no conversion per chunk."""
-
-    def __init__(self, f, sim):
-        self.buf, self.trigger = f.buffer()
-        self.z = np.zeros(sim.nz)
-        self.w = np.zeros((f.size2_in(1), sim.nw))   # column-major (nw, k)
-        self.z_out = np.zeros(sim.nz)
-        self.rec = np.zeros((f.size2_out(1), f.size1_out(1)))  # column-major (nrec, r)
-        self.buf.set_arg(0, memoryview(self.z))
-        self.buf.set_arg(1, memoryview(self.w))
-        self.buf.set_res(0, memoryview(self.z_out))
-        self.buf.set_res(1, memoryview(self.rec))
+class _BufferedRunner(Buffered):
+    """A chunk Function ``(z, w (nw, k)) -> (z_end, records (nrec, r))``
+    called through ``Function.buffer()`` (`auvsym.evaluation.Buffered`)."""
 
     def __call__(self, z, w):
-        self.z[:] = z
-        self.w[:] = w.T
-        self.trigger()
-        return self.z_out, self.rec.T
+        z_end, rec = super().__call__(z, w)
+        return z_end[:, 0], rec
 
 
 def _noise(rng, scenario, sim, k):

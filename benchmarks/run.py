@@ -121,19 +121,26 @@ def controller_figures(work, quick):
 
 # ----- simulation ---------------------------------------------------------------
 
+#: Steps of a block in the step benchmarks: a record every 100th step, as
+#: `simulate` saves at dt = 1e-4.
+BLOCK = 100
+
+
 def _step_runner(sc, lib, steps, jit=True, mapped=False):
-    """``(time_once, compile_s)``: time_once() runs `steps` steps of the chunk
-    (fewer for a large mapped fleet: `CHUNK_DOUBLES`) and returns seconds per
-    step. The chunk is compiled and linked with the C controllers (jit), or
-    calls them from the CasADi VM; the step is the mapped construction or the
-    monolithic one."""
+    """``(time_once, compile_s)``: time_once() runs `steps` steps of a chunk
+    of blocks of `BLOCK` steps, as `simulate` runs them (fewer for a large
+    mapped fleet: `CHUNK_DOUBLES`), and returns seconds per step. The chunk
+    is compiled and linked with the C controllers (jit), or calls them from
+    the CasADi VM; the step is the mapped construction or the monolithic
+    one."""
     ext = [ca.external(lib[0], lib[1])] * sc.n
     sim = (MappedFleetStep if mapped else FleetStep)(sc, ext, "c", jit=jit, libraries=[lib[1]])
     step = sim.step_function()
-    if mapped:
-        steps = max(1, min(steps, CHUNK_DOUBLES // (sim.nz + step.size1_out(1) + step.sz_w())))
+    per_block = sim.nz + step.size1_out(1) + sim.nw * BLOCK + step.sz_w()
+    blocks = max(1, min(steps // BLOCK, CHUNK_DOUBLES // per_block))
+    steps = blocks * BLOCK
     t0 = time.perf_counter()
-    run = _BufferedRunner(sim.chunk_runner(step, steps), sim)
+    run = _BufferedRunner(sim.block_runner(blocks, BLOCK))
     compile_s = time.perf_counter() - t0
     z, w = sim.initial_state(), np.zeros((sim.nw, steps))
     run(z, w)  # warm up
@@ -177,14 +184,20 @@ def simulation_figures(lib, quick):
     t_theirs = time.perf_counter() - t0
     figs.update({"horizon_s": horizon, "sim_horizon_auvsym_s": t_ours, "sim_horizon_numpy_s": t_theirs,
                  "sim_horizon_ratio": t_theirs / t_ours})
-    # the full paper scenario as the CLI runs it (controller codegen and compile included)
+    # the full paper scenario as the CLI runs it: with an empty compile cache
+    # (controller codegen and every compile included), then again (cached)
     if not quick:
-        t0 = time.perf_counter()
-        res = subprocess.run([sys.executable, "-m", "auvsym", "simulate", "paper", "--json", "--out",
-                              str(Path(tempfile.mkdtemp()) / "sim")], capture_output=True, text=True, check=True)
-        figs["paper_60s_cli_wall_s"] = time.perf_counter() - t0
-        figs["paper_60s_loop_wall_s"] = json.loads(res.stdout)["wall_time_s"]
+        cache = tempfile.mkdtemp(prefix="auvsym-bench-cache-")
+        for label in ("cold", "warm"):
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-m", "auvsym", "simulate", "paper", "--json", "--out",
+                                  str(Path(tempfile.mkdtemp()) / "sim")], capture_output=True, text=True,
+                                 check=True, env={**os.environ, "AUVSYM_CACHE": cache})
+            figs[f"paper_60s_cli_wall_{label}_s"] = time.perf_counter() - t0
+            figs[f"paper_60s_loop_wall_{label}_s"] = json.loads(res.stdout)["wall_time_s"]
         figs["paper_60s_numpy_extrapolated_s"] = statistics.median(theirs) * 600_000
+        figs["paper_60s_ratio_numpy_over_cli_cold"] = (figs["paper_60s_numpy_extrapolated_s"]
+                                                       / figs["paper_60s_cli_wall_cold_s"])
     figs["paper_peak_rss_mb"] = _peak_memory(2.0 if quick else 60.0)
     return figs
 
@@ -228,6 +241,11 @@ def verification_figures(quick):
     from auvsym.verification import verify
     verify(sc, samples=10_000, seed=0)
     figs["verify_paper_10k_all_checks_s"] = time.perf_counter() - t0
+    if not quick:
+        ring = scenario_n(100, "ring", Path(tempfile.mkdtemp(prefix="auvsym-bench-")))
+        t0 = time.perf_counter()
+        verify(ring, samples=10_000, seed=0)
+        figs["verify_ring_n100_10k_all_checks_s"] = time.perf_counter() - t0
     return figs
 
 

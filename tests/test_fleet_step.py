@@ -28,7 +28,7 @@ def run_chunk(cls, sc, steps, controllers=None, libraries=None, jit=False, chunk
     chunks of `chunk` steps, with the scenario's noise stream."""
     sim = cls(sc, controllers, "c" if libraries else "casadi", jit=jit, libraries=libraries,
               duration=steps * sc.simulation.dt)
-    run = _BufferedRunner(sim.chunk_runner(sim.step_function(), chunk), sim)
+    run = _BufferedRunner(sim.chunk_runner(sim.step_function(), chunk))
     rng, z, records = np.random.default_rng(7), sim.initial_state(), []
     for _ in range(steps // chunk):
         z, rec = run(z, _noise(rng, sc, sim, chunk))
@@ -199,7 +199,7 @@ def test_blocks_give_the_records_of_their_first_steps_bit_for_bit(tmp_path, cls)
     sc = heterogeneous(tmp_path)
     z1, r1 = run_chunk(cls, sc, 2000)
     sim = cls(sc, duration=2000 * sc.simulation.dt, jit=False)
-    run = _BufferedRunner(sim.block_runner(10, 100, compiled=False), sim)
+    run = _BufferedRunner(sim.block_runner(10, 100, compiled=False))
     rng, z, records = np.random.default_rng(7), sim.initial_state(), []
     for _ in range(2):
         z, rec = run(z, _noise(rng, sc, sim, 1000))

@@ -329,3 +329,66 @@ def test_disturbance_bound_eq76():
     for chi in (0.9 * d["chi"], min(1.1 * d["chi"], 2 * sc.gains.k_ev * (1 - 1e-9))):
         b = min(2 * abs(th.l), 2 * sc.gains.k_e2, 2 * (sc.gains.k_ev - chi / 2) / th.m_bar)
         assert (th.kappa + sc.n * d["d_bar"] ** 2 / (2 * chi)) / b >= d["V3"] * (1 - 1e-6)
+
+
+def dense_spectral_radius(lin, dt):
+    """The sampled loop's spectral radius from the whole fleet at once (python-control c2d of A, B)."""
+    import control
+    sys = control.c2d(control.ss(lin.A, lin.B, np.eye(lin.A.shape[0]), np.zeros((lin.A.shape[0], lin.B.shape[1]))),
+                      dt, "zoh")
+    return np.abs(np.linalg.eigvals(np.asarray(sys.A) + np.asarray(sys.B) @ lin.K)).max()
+
+
+def two_vehicle_fleet(tmp_path):
+    """The paper's fleet with agent 3 a heavier vehicle."""
+    from pathlib import Path
+    data = Path(__file__).parents[1] / "auvsym" / "data"
+    (tmp_path / "heavy.toml").write_text((data / "vehicles" / "remus100.toml").read_text()
+                                         .replace('name = "remus100"', 'name = "heavy"')
+                                         .replace("mass = 31.029385", "mass = 45.0"))
+    text = (data / "scenarios" / "paper.toml").read_text()
+    head, tail = text.rsplit("[[agent]]", 1)
+    path = tmp_path / "two.toml"
+    path.write_text(head + "[[agent]]" + tail.replace('vehicle = "remus100"', 'vehicle = "heavy.toml"', 1))
+    return load_scenario(str(path))
+
+
+@pytest.mark.parametrize("fleet", ["paper", "ring", "two vehicles"])
+def test_sampled_loop_by_laplacian_modes_equals_the_whole_fleet(fleet, tmp_path):
+    # the modal split is used only where K = I kron Ks + L kron Kc holds on
+    # the numbers; either way the spectral radius is that of the whole matrix
+    # (to rounding of eigenvalues of norm ~1: 1e-10)
+    from auvsym.graph import Graph
+    sc = load_scenario("paper")
+    if fleet == "ring":  # 6 agents on a weighted ring
+        import dataclasses
+        agents = tuple(dataclasses.replace(sc.agents[0], eta0=(5.0 * i, 0, 0, 0, 0, 0), offset=(2.0 * i, 0, 0))
+                       for i in range(6))
+        sc = sc.with_changes(agents=agents, graph=Graph.from_edges(6, [(i, (i + 1) % 6) for i in range(6)],
+                                                                   [1.0, 2.0, 0.5, 1.0, 1.5, 0.7]))
+    elif fleet == "two vehicles":
+        sc = two_vehicle_fleet(tmp_path)
+    lin = SampledLinearization.of(sc)
+    assert (lin.modes is None) == (fleet == "two vehicles")
+    for dt in (1e-4, 3e-4, 3.1e-4, 1e-3):
+        assert abs(lin.spectral_radius(dt) - dense_spectral_radius(lin, dt)) < 1e-10
+    full = np.linalg.eigvals(lin.A + lin.B @ lin.K)
+    assert abs(np.abs(full).max() - np.abs(lin.continuous_eigenvalues).max()) < 1e-9 * np.abs(full).max()
+    assert abs(full.real.max() - lin.continuous_eigenvalues.real.max()) < 1e-6
+
+
+@pytest.mark.skipif(__import__("shutil").which("cc") is None, reason="no C compiler")
+def test_compiled_fleet_lyapunov_functions_equal_the_virtual_machine_bit_for_bit():
+    # verify evaluates them compiled from 1 000 samples on: the verdicts must
+    # not depend on it
+    from auvsym.verification.lyapunov import _OUT, FleetLyapunov
+    from auvsym.verification.samplers import fleet_samples
+    sc = load_scenario("paper")
+    fl = FleetLyapunov(sc, theorem1(sc))
+    assert fl.compiled is not None
+    s = fleet_samples(np.random.default_rng(3), sc, 1000)
+    compiled = fl.evaluate(s)
+    vm = fl.function.map(1000)(s["e1"].T, s["e2"].T, s["e_v"].T, s["t"].reshape(1, -1))
+    for name, v in zip(_OUT, vm):
+        v = np.array(v).T
+        assert np.array_equal(compiled[name], v if name == "x" else v[:, 0], equal_nan=True), name

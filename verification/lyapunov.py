@@ -19,13 +19,16 @@ rate (the a.e. derivative; V3 jumps where Q switches).
 """
 
 import functools
+import tempfile
 
 import casadi as ca
 import numpy as np
 
 from auvsym.closed_loop import FleetClosedLoop
+from auvsym.evaluation import Buffered
 from auvsym.kinematics import euler_T_inv, rotation
 from auvsym.quantizers import hysteresis_branches
+from auvsym.toolchain import compile_function, compiler_available
 
 from .results import CheckResult
 from .samplers import fleet_samples
@@ -37,6 +40,11 @@ __all__ = ["FleetLyapunov", "lyapunov_checks", "LYAPUNOV_RTOL"]
 #: sums of ~1e4 rounded operations, so rounding is ~1e-12 of the scale; real
 #: violations are O(1) of it.
 LYAPUNOV_RTOL = 1e-9
+#: Fleet Lyapunov Functions of at most this many SX instructions are compiled
+#: (`paper`: 8 405, compiled in 2.4 s once, then loaded from the cache; about
+#: six agents). Beyond, compile time grows with the expression (10 s at ten
+#: agents) and the virtual machine runs them.
+JIT_MAX_INSTRUCTIONS = 20_000
 
 _OUT = ("x", "V1", "V1dot", "rhs30", "rhs30_exact", "scale30", "V2", "V2dot", "rhs34", "scale34",
         "V3", "V3dot_lo", "V3dot_hi", "V3dot_worst", "rhs54", "scale54", "Vn", "Vndot", "rhsn",
@@ -132,8 +140,22 @@ class FleetLyapunov:
         res = inner(xs, ts, ca.vertcat(*cs))
         return ca.Function("fleet_lyapunov", [E1, E2, EV, ts], res, ["e1", "e2", "e_v", "t"], list(_OUT))
 
+    @functools.cached_property
+    def compiled(self):
+        """`function` as compiled C (`auvsym.toolchain.compile_function`,
+        cached), or None: without a C compiler, or for fleets whose
+        expression exceeds `JIT_MAX_INSTRUCTIONS` (the compile would cost
+        more than it saves)."""
+        if not compiler_available() or self.function.n_instructions() > JIT_MAX_INSTRUCTIONS:
+            return None
+        with tempfile.TemporaryDirectory(prefix="auvsym-verify-") as tmp:
+            return compile_function(self.function, tmp)
+
     def evaluate(self, samples):
-        """Evaluate on a dict of sample arrays (see `fleet_samples`).
+        """Evaluate on a dict of sample arrays (see `fleet_samples`): compiled
+        (`compiled`) for 1 000 samples or more where it applies, on two
+        threads, through ``Function.buffer()``; the same numbers as the
+        virtual machine, bit for bit.
 
         Returns
         -------
@@ -141,10 +163,11 @@ class FleetLyapunov:
             Each output of `function`, one row per sample.
         """
         size = samples["t"].size
-        f = self.function.map(size, "thread", 2)
-        out = f(samples["e1"].T, samples["e2"].T, samples["e_v"].T, samples["t"].reshape(1, -1))
+        f = (self.compiled if size >= 1000 else None) or self.function
+        out = Buffered(f.map(size, "thread", 2))(samples["e1"].T, samples["e2"].T, samples["e_v"].T,
+                                                 samples["t"].reshape(1, -1))
         # one row per sample; a scalar output is a vector (size,), even for size = 1
-        return {k: np.array(v).T if k == "x" else np.array(v).T[:, 0] for k, v in zip(_OUT, out)}
+        return {k: v.T.copy() if k == "x" else v[0].copy() for k, v in zip(_OUT, out)}
 
 
 def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail, extra=None):

@@ -7,9 +7,12 @@ over each period ``dt`` (zero-order hold, SPEC section 10). With
 reference at ``t = 0`` (``e1 = e2 = e_v = 0``; quantizers replaced by the
 identity, since they have no derivative; the time-varying reference frozen),
 with CasADi Jacobians ``A = df/dx``, ``B = df/dtau``, ``K = dtau/dx``;
-discretize the plant with zero-order hold (python-control ``c2d``) and report
-the spectral radius of ``A_d + B_d K`` at ``dt`` and the largest stable
-``dt`` (bisection).
+discretize the plant with zero-order hold (python-control ``c2d``, agent by
+agent: the plant is block diagonal) and report the spectral radius of
+``A_d + B_d K`` at ``dt`` and the largest stable ``dt`` (bisection). For a
+fleet of one vehicle type the loop splits along the Laplacian's modes into n
+12 x 12 problems (`SampledLinearization.modes`, checked on the numbers), so
+the check costs the same per agent at n = 100 as at n = 3.
 """
 
 import dataclasses
@@ -18,6 +21,7 @@ import functools
 import casadi as ca
 import control
 import numpy as np
+from scipy.linalg import block_diag
 
 from auvsym.closed_loop import FleetClosedLoop
 from auvsym.scenario import MeasurementQuantizer
@@ -36,6 +40,7 @@ class SampledLinearization:
     K: np.ndarray  #: (6n, 12n) controller Jacobian dtau/dx
     x0: np.ndarray  #: linearization point
     tau0: np.ndarray  #: control at the linearization point
+    laplacian: np.ndarray  #: (n, n) the graph's L
 
     @classmethod
     def of(cls, scenario, t0=0.0):
@@ -53,23 +58,70 @@ class SampledLinearization:
         jac = ca.Function("loop_jacobians", [x, t, q], [ca.jacobian(f, x), ca.jacobian(f, q), ca.jacobian(tau, x), tau])
         tau0 = np.array(ca.Function("tau", [x, t], [tau])(x0, t0)).ravel()
         A, B, K, _ = (np.array(m) for m in jac(x0, t0, tau0))
-        return cls(A=A, B=B, K=K, x0=x0, tau0=tau0)
+        return cls(A=A, B=B, K=K, x0=x0, tau0=tau0, laplacian=np.asarray(scenario.graph.laplacian))
+
+    @functools.cached_property
+    def _blocks(self):
+        """Each agent's ``(A_i, B_i)``: the plant of one agent depends on its
+        own state and force only, so ``A`` and ``B`` are block diagonal."""
+        n = self.B.shape[1] // 6
+        return [(self.A[12 * i:12 * i + 12, 12 * i:12 * i + 12], self.B[12 * i:12 * i + 12, 6 * i:6 * i + 6])
+                for i in range(n)]
 
     def discrete(self, dt):
-        """``(A_d, B_d)`` of the zero-order-hold discretization at `dt`."""
-        sys = control.c2d(control.ss(self.A, self.B, np.eye(self.A.shape[0]),
-                                     np.zeros((self.A.shape[0], self.B.shape[1]))), dt, "zoh")
-        return np.asarray(sys.A), np.asarray(sys.B)
+        """``(A_d, B_d)`` of the zero-order-hold discretization at `dt`,
+        agent by agent (the blocks of `A`, `B`; python-control ``c2d``)."""
+        parts = [_c2d(a, b, dt) for a, b in self._blocks]
+        return block_diag(*[a for a, _ in parts]), block_diag(*[b for _, b in parts])
+
+    @functools.cached_property
+    def modes(self):
+        """The loop split along the graph's Laplacian modes, or None.
+
+        For a fleet of one vehicle type linearized at the formation, every
+        agent has the same ``(A_i, B_i)`` and the controller couples agents
+        only through the consensus ``c = (L kron I) e1`` (and its rate), so
+        ``K = I kron K_s + L kron K_c``. With ``L = U diag(lambda_k) U^T``
+        the sampled loop ``A_d + B_d K`` is then similar to the block
+        diagonal of ``A_d1 + B_d1 (K_s + lambda_k K_c)``: its spectrum is the
+        union of n 12 x 12 spectra. The structure is checked on the numbers
+        (to 1e-9 of the largest entry of K) before it is used; otherwise None
+        and the whole matrix is used.
+
+        Returns
+        -------
+        dict with ``A1``, ``B1``, ``Ks``, ``Kc``, ``lambdas``, or None
+        """
+        n, L = self.B.shape[1] // 6, self.laplacian
+        (A1, B1), scale = self._blocks[0], np.abs(self.K).max() or 1.0
+        if n < 2 or any(not (np.array_equal(a, A1) and np.array_equal(b, B1)) for a, b in self._blocks):
+            return None
+        j = int(np.flatnonzero(L[0, 1:])[0]) + 1  # a neighbour of agent 1
+        Kc = self.K[0:6, 12 * j:12 * j + 12] / L[0, j]
+        Ks = self.K[0:6, 0:12] - L[0, 0] * Kc
+        if np.abs(np.kron(np.eye(n), Ks) + np.kron(L, Kc) - self.K).max() > 1e-9 * scale:
+            return None
+        return {"A1": A1, "B1": B1, "Ks": Ks, "Kc": Kc, "lambdas": np.linalg.eigvalsh(L)}
 
     def spectral_radius(self, dt):
-        """Spectral radius of the sampled closed loop ``A_d + B_d K``."""
-        Ad, Bd = self.discrete(dt)
-        return float(np.abs(np.linalg.eigvals(Ad + Bd @ self.K)).max())
+        """Spectral radius of the sampled closed loop ``A_d + B_d K`` (mode
+        by mode where `modes` applies)."""
+        m = self.modes
+        if m is None:
+            Ad, Bd = self.discrete(dt)
+            return float(np.abs(np.linalg.eigvals(Ad + Bd @ self.K)).max())
+        Ad, Bd = _c2d(m["A1"], m["B1"], dt)
+        return max(float(np.abs(np.linalg.eigvals(Ad + Bd @ (m["Ks"] + lam * m["Kc"]))).max())
+                   for lam in m["lambdas"])
 
     @functools.cached_property
     def continuous_eigenvalues(self):
         """Eigenvalues of ``A + B K`` (the continuous-time closed loop)."""
-        return np.linalg.eigvals(self.A + self.B @ self.K)
+        m = self.modes
+        if m is None:
+            return np.linalg.eigvals(self.A + self.B @ self.K)
+        return np.concatenate([np.linalg.eigvals(m["A1"] + m["B1"] @ (m["Ks"] + lam * m["Kc"]))
+                               for lam in m["lambdas"]])
 
     def largest_stable_dt(self, lo=1e-7, hi=1.0, rtol=1e-4):
         """Largest ``dt`` with spectral radius < 1, by a log scan then bisection.
@@ -90,6 +142,12 @@ class SampledLinearization:
                 return float(a)
             stable = h
         return float(hi)
+
+
+def _c2d(A, B, dt):
+    """Zero-order-hold discretization ``(A_d, B_d)`` (python-control ``c2d``)."""
+    sys = control.c2d(control.ss(A, B, np.eye(A.shape[0]), np.zeros((A.shape[0], B.shape[1]))), dt, "zoh")
+    return np.asarray(sys.A), np.asarray(sys.B)
 
 
 def check_sampling_period(scenario):
