@@ -134,7 +134,7 @@ class FleetStep:
         self.record_scalars = ("V1", "V2", "V3") + METRICS
 
     # ----- the step ------------------------------------------------------------
-    def step_function(self):
+    def _build_step(self):
         """``ca.Function`` ``fleet_step(z, w) -> (z_next, record)``: `_measure`
         -> the controllers (C or CasADi) -> `_actuate` -> `_plant`."""
         sc, n, S, dt = self.scenario, self.n, self.slices, self.dt
@@ -171,11 +171,18 @@ class FleetStep:
         self._state_step = ca.Function("fleet_state_step", [z, w], [z_next], ["z", "w"], ["z_next"])
         return ca.Function("fleet_step", [z, w], [z_next, record], ["z", "w"], ["z_next", "record"])
 
+    _step = _state_step = None
+
+    def step_function(self):
+        """``ca.Function`` ``fleet_step(z, w) -> (z_next, record)``, built once."""
+        if self._step is None:
+            self._step = self._build_step()
+        return self._step
+
     def state_step_function(self):
         """``ca.Function`` ``fleet_state_step(z, w) -> z_next``: the step
         without its records (no Lyapunov functions, no record vector)."""
-        if getattr(self, "_state_step", None) is None:
-            self.step_function()
+        self.step_function()
         return self._state_step
 
     def _measure(self):
@@ -428,7 +435,7 @@ class MappedFleetStep(FleetStep):
                             ca.dot(ev, ca.mtimes(ca.DM(vehicle.M), ev))])
 
     # ----- the step ------------------------------------------------------------------
-    def step_function(self):
+    def _build_step(self):
         """``ca.Function`` ``fleet_step(z, w) -> (z_next, record)``."""
         sc, n, S, dt = self.scenario, self.n, self.slices, self.dt
         z, w = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw)
