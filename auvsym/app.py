@@ -29,7 +29,7 @@ from .simulation import simulate as _simulate
 from .simulation_files import invalidate, write_outputs
 
 __all__ = ["CompiledControllers", "CodegenResult", "ReportResult", "load", "default_out",
-           "compile_controllers", "simulate", "verify", "codegen", "report", "SIGMAS", "DELTAS"]
+           "compile_controllers", "simulate", "verify", "codegen", "report", "sweep", "SIGMAS", "DELTAS"]
 
 #: Sweep points of the report (sigma of eq. (7), delta of eq. (9)).
 SIGMAS = (0.05, 0.15, 0.3, 0.45, 0.6, 0.8, 0.95)
@@ -250,18 +250,41 @@ def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, prog
         return _report(scenario, out, samples, seed, sweep_duration, progress, notify or (lambda _: None))
 
 
+def sweep(scenario, sets=(), monte_carlo=0, seed=0, duration=None, scheduler="local", workers=None, out=None,
+          progress=None, notify=None):
+    """A parameter sweep / Monte Carlo on Dask (`auvsym.sweep.run_sweep`).
+
+    Parameters
+    ----------
+    sets : sequence of str or auvsym.sweep.Axis
+        ``"KEY=VALUES"`` each (``gains.k_ev=250,500,1000``,
+        ``quantizer.measurement.sigma=0.05:0.95:10``, ``log:10:1000:5``);
+        several form the Cartesian product.
+    monte_carlo, seed, duration :
+        See `auvsym.sweep.SweepDefinition`.
+    scheduler, workers, out, progress, notify :
+        See `auvsym.sweep.run_sweep`.
+
+    Returns
+    -------
+    auvsym.sweep.SweepResult
+    """
+    from .sweep import Axis, SweepDefinition, run_sweep
+    axes = tuple(a if isinstance(a, Axis) else Axis.parse(a) for a in sets)
+    definition = SweepDefinition(load(scenario), axes, monte_carlo, seed, duration)
+    return run_sweep(definition, out, scheduler, workers, progress, notify)
+
+
 def _report(scenario, out, samples, seed, sweep_duration, progress, say):
-    from .reports import build_report, delta_sweep, sigma_sweep
-    from .verification import theorem1
+    from .reports import build_report
+    from .sweep import report_sweeps
     start = time.perf_counter()
     ledger = verify(scenario, samples=samples, seed=seed, progress=say)
     say("compiling the controllers")
     compiled = compile_controllers(scenario, out / "simulation" / "controller")
     sim = simulate(scenario, out / "simulation", compiled=compiled, progress=progress, notify=say)
-    say(f"sweeps ({len(SIGMAS)} sigma, {len(DELTAS)} delta points, 2 processes)")
-    sweeps = {"sigma": sigma_sweep(scenario, SIGMAS, sweep_duration, compiled.per_agent, say),
-              "delta": delta_sweep(scenario, DELTAS, sweep_duration, compiled.per_agent,
-                                   lambda s: theorem1(s).kappa, say),
+    say(f"sweeps ({len(SIGMAS)} sigma, {len(DELTAS)} delta points, a local Dask cluster of 2 workers)")
+    sweeps = {**report_sweeps(scenario, SIGMAS, DELTAS, sweep_duration, progress=say),
               "duration": sweep_duration,
               "note": ("Each point is a simulation of the scenario with only sigma (first table) or delta "
                        "(second) changed, the generated C in the loop; steady state is the last 10 % of the "

@@ -108,7 +108,27 @@ def build_parser():
     p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed")
     p.add_argument("--sweep-duration", type=_positive_float, default=20.0,
                    help="horizon of each sweep simulation in s (default 20)")
+
+    _add_sweep(sub)
     return parser
+
+
+def _add_sweep(sub):
+    """The ``sweep`` command's arguments."""
+    p = sub.add_parser("sweep", help="a parameter sweep / Monte Carlo of simulations, on Dask")
+    _scenario_arg(p)
+    p.add_argument("--set", action="append", metavar="KEY=VALUES",
+                   help="a dotted scenario key and its values: v1,v2,... or a:b:n (n points, ends included) "
+                        "or log:a:b:n; several --set form the Cartesian product")
+    p.add_argument("--monte-carlo", type=_nonneg_int, default=0, metavar="N",
+                   help="N runs per grid point from perturbed initial states (default 0: one nominal run)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the Monte-Carlo draws (default 0)")
+    p.add_argument("--duration", type=_positive_float, help="simulated seconds of each run (default: the scenario's)")
+    p.add_argument("--scheduler", default="local",
+                   help="'local' (an embedded Dask LocalCluster, default) or a scheduler address tcp://host:port")
+    p.add_argument("--workers", type=_positive_int, help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/sweep/)")
+    p.add_argument("--json", action="store_true", help="print sweep.json")
 
 
 def _positive_float(text):
@@ -230,6 +250,31 @@ def cmd_simulate(args):
     return EXIT_OK
 
 
+def cmd_sweep(args):
+    res = app.sweep(args.scenario, sets=args.set or (), monte_carlo=args.monte_carlo, seed=args.seed,
+                    duration=args.duration, scheduler=args.scheduler, workers=args.workers, out=args.out,
+                    progress=_SweepProgress(), notify=_progress)
+    if args.json:
+        print(json_text(res.summary), end="")
+        return EXIT_OK
+    t = res.summary["totals"]
+    print(f"sweep of {t['points']} points in {res.out}/ ({res.computed} run now, {t['points'] - res.computed} "
+          f"done before): {t['ok']} ok, {t['diverged']} diverged, {t['inadmissible']} inadmissible, "
+          f"{t['failed']} failed; {res.summary['wall_time_s']:.1f} s wall")
+    print(f"  rows: {res.out / 'points.csv'}, {res.out / 'points.jsonl'}; summary: {res.out / 'sweep.json'}")
+    for path in res.figures.values():
+        print(f"  figure: {path}")
+    return EXIT_OK
+
+
+class _SweepProgress:
+    """Points done / total, failures and ETA on stderr."""
+
+    def __call__(self, done, total, failures, eta):
+        print(f"auvsym: sweep: {done}/{total} points, {failures} failed, ETA {eta:.0f} s", file=sys.stderr,
+              flush=True)
+
+
 def cmd_report(args):
     res = app.report(args.scenario, out=args.out, samples=args.samples, seed=args.seed,
                      sweep_duration=args.sweep_duration, progress=_Progress("simulating"), notify=_progress)
@@ -240,7 +285,7 @@ def cmd_report(args):
 
 
 COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen,
-            "simulate": cmd_simulate, "report": cmd_report}
+            "simulate": cmd_simulate, "report": cmd_report, "sweep": cmd_sweep}
 
 
 class _Terminated(KeyboardInterrupt):
@@ -255,9 +300,11 @@ def main(argv=None):
     """Entry point; returns the exit code."""
     in_main = threading.current_thread() is threading.main_thread()  # signals go to the main thread only
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
+    command = None
     try:
         args = build_parser().parse_args(argv)
-        return COMMANDS[args.command](args)
+        command = args.command
+        return COMMANDS[command](args)
     except AuvsymError as exc:
         print(f"auvsym: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
@@ -266,8 +313,10 @@ def main(argv=None):
         return EXIT_RUNTIME
     except KeyboardInterrupt as exc:
         sig = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
+        kept = ("the finished points are kept in points.jsonl: rerun the same command to resume"
+                if command == "sweep" else "no result was written")
         print(f"\nauvsym: {'terminated' if sig == signal.SIGTERM else 'interrupted'}; "
-              f"temporaries removed, no result was written", file=sys.stderr)
+              f"temporaries removed, {kept}", file=sys.stderr)
         return EXIT_SIGNAL + sig
     except MemoryError:
         print("auvsym: failed: out of memory", file=sys.stderr)

@@ -165,6 +165,48 @@ class Scenario:
         """
         return validated(dataclasses.replace(self, **fields))
 
+    def number(self, key):
+        """The number at dotted file key `key` (e.g. ``"gains.k_ev"``): what
+        `with_values` may set.
+
+        Raises
+        ------
+        ScenarioError
+            `key` names no number of this scenario's tables.
+        """
+        found = _number_slot(_file_data(self), key)
+        if found is None:
+            raise ScenarioError(self.source, key, "(no such key)", _NOT_A_NUMBER)
+        table, leaf = found
+        return table[leaf]
+
+    def with_values(self, values):
+        """A validated copy with dotted file keys set, e.g.
+        ``{"gains.k_ev": 500.0, "quantizer.measurement.sigma": 0.3}``.
+
+        A key must name a number of a table of this scenario's file schema
+        (`to_dict`, every default filled in; not the agent list, the graph's
+        lists or a quantizer parameter of kind ``"none"``). The copy is
+        validated as a file would be.
+
+        Raises
+        ------
+        ScenarioError
+            An unknown key (named), or a value the file could not hold.
+        """
+        data = _file_data(self)
+        src = f"{self.source} (changed in Python)"
+        for key, value in values.items():
+            found = _number_slot(data, key)
+            if found is None:
+                raise ScenarioError(src, key, value, _NOT_A_NUMBER)
+            table, leaf = found
+            if isinstance(table[leaf], int) and isinstance(value, float) and value.is_integer():
+                value = int(value)  # an integer key (a seed) swept over integral numbers
+            table[leaf] = value
+        return _build(TableReader(src, data, ScenarioError), None, self.name,
+                      models=[a.model for a in self.agents])
+
     def to_dict(self):
         """The resolved scenario as plain data, in the file schema."""
         d = {
@@ -417,6 +459,23 @@ def _check_reference(src, reference, duration):
     if abs(att[k, 1]) >= PITCH_LIMIT:
         raise ScenarioError(src, "reference.attitude[1]", reference.attitude[1],
                             f"reaches |theta_d| = {abs(att[k, 1]):.6g} >= pi/2 - 1e-3 at t = {t[k]:g}")
+
+
+_NOT_A_NUMBER = ("not a number of this scenario's tables (a dotted key such as gains.k_ev or "
+                 "quantizer.measurement.sigma; see docs/scenario.md)")
+
+
+def _number_slot(data, key):
+    """``(table, leaf)`` of dotted `key` in file data `data` if it names a
+    number (not a list, string or boolean), else None."""
+    *tables, leaf = key.split(".")
+    table = data
+    for name in tables:
+        table = table.get(name) if isinstance(table, dict) else None
+    if (not isinstance(table, dict) or leaf not in table or isinstance(table[leaf], bool)
+            or not isinstance(table[leaf], (int, float))):
+        return None
+    return table, leaf
 
 
 # ----- writing ------------------------------------------------------------

@@ -10,7 +10,11 @@ import numpy as np
 
 from .quantizers import hysteresis_levels
 
-__all__ = ["METRICS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary", "formation_error"]
+__all__ = ["METRICS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary", "formation_error",
+           "convergence_time", "BAND"]
+
+#: The paper's position band (section 4): "less than 0.05 m".
+BAND = 0.05
 
 #: Summary metrics (SPEC section 12), in the order of the step's accumulators.
 METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
@@ -161,3 +165,13 @@ def _levels_used(scenario, tau_peak):
         return None
     return tuple(tuple(int(hysteresis_levels(inp.delta, inp.u_min, float(v)).size) for v in row)
                  for row in tau_peak)
+
+
+def convergence_time(t, position_error, band=BAND):
+    """First time after which max_i |e1i| stays within `band` (None if never)."""
+    outside = np.flatnonzero(position_error > band)
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == len(t) - 1:
+        return None
+    return float(t[outside[-1] + 1])

@@ -12,7 +12,7 @@ from auvsym.files import atomic_write  # noqa: E402
 
 __all__ = ["graph_figure", "paths_figure", "coordination_figure", "position_error_figure",
            "attitude_error_figure", "lyapunov_figure", "force_figure", "sigma_sweep_figure",
-           "delta_sweep_figure"]
+           "delta_sweep_figure", "sweep_figures", "SWEEP_METRICS"]
 
 COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
@@ -230,3 +230,88 @@ def delta_sweep_figure(rows, path):
     return ("Number of hysteresis-quantizer switches (actuator wear, bandwidth) and the residual kappa of "
             "eq. (51) against the quantizer density delta. Look at the trade-off: coarser levels switch less "
             "but enlarge the theoretical residual.")
+
+
+#: Metrics of a sweep's figures, with their labels.
+SWEEP_METRICS = (("steady_position_error_max", "steady-state max |e1i| (m)"),
+                 ("steady_formation_error_max", "steady-state formation error (m)"),
+                 ("convergence_time", "time to the 0.05 m band (s)"),
+                 ("switches", "hysteresis switches (-)"))
+
+
+def sweep_figures(keys, grid, out, sigma_max=None):
+    """The figures of a sweep (`auvsym.sweep.run_sweep`): for one swept key a
+    line per metric (Monte-Carlo mean, a band of +- one std, and the fraction
+    of diverged runs); for two, a heatmap of each metric's mean; none for
+    more. Where sigma is swept, the eq. (28) limit `sigma_max` is drawn.
+
+    Returns
+    -------
+    dict
+        Figure id -> path.
+    """
+    from pathlib import Path
+    out = Path(out)
+    if len(keys) == 1:
+        path = out / "sweep.png"
+        _sweep_lines(keys[0], grid, path, sigma_max)
+        return {"sweep": path}
+    if len(keys) == 2:
+        path = out / "sweep-heatmaps.png"
+        _sweep_heatmaps(keys, grid, path, sigma_max)
+        return {"sweep-heatmaps": path}
+    return {}
+
+
+def _stat(entry, metric, what):
+    v = entry.get(metric)
+    return np.nan if v is None else v[what]
+
+
+def _sweep_lines(key, grid, path, sigma_max):
+    x = np.array([g[key] for g in grid])
+    fig, axes = plt.subplots(len(SWEEP_METRICS) + 1, 1, figsize=(6.4, 2.0 * (len(SWEEP_METRICS) + 1)), sharex=True)
+    for ax, (metric, label) in zip(axes, SWEEP_METRICS):
+        mean = np.array([_stat(g, metric, "mean") for g in grid])
+        std = np.array([_stat(g, metric, "std") for g in grid])
+        ax.plot(x, mean, "o-", ms=3)
+        ax.fill_between(x, mean - std, mean + std, alpha=0.25, lw=0)
+        if not np.isfinite(mean).any():
+            ax.text(0.5, 0.5, "no run reached it within its horizon", transform=ax.transAxes, ha="center",
+                    va="center", fontsize=8)
+        ax.set_ylabel(label, fontsize=7)
+        ax.grid(alpha=0.3)
+    frac = np.array([np.nan if g["diverged_fraction"] is None else g["diverged_fraction"] for g in grid])
+    axes[-1].plot(x, frac, "s-", ms=3, color=COLORS[3])
+    axes[-1].set_ylim(-0.05, 1.05)
+    axes[-1].set_ylabel("diverged fraction", fontsize=7)
+    axes[-1].set_xlabel(key)
+    for ax in axes:
+        if sigma_max is not None and key == "quantizer.measurement.sigma":
+            ax.axvline(sigma_max, color="k", lw=1)
+    axes[0].set_title(f"sweep of {key}" + (f" (line: eq. (28) limit sigma_max = {sigma_max:.4g})"
+                                           if sigma_max is not None and key == "quantizer.measurement.sigma" else ""),
+                      fontsize=8)
+    _save(fig, path)
+
+
+def _sweep_heatmaps(keys, grid, path, sigma_max):
+    xs = sorted({g[keys[0]] for g in grid})
+    ys = sorted({g[keys[1]] for g in grid})
+    fig, axes = plt.subplots(1, len(SWEEP_METRICS), figsize=(3.4 * len(SWEEP_METRICS), 3.2))
+    for ax, (metric, label) in zip(axes, SWEEP_METRICS):
+        z = np.full((len(ys), len(xs)), np.nan)
+        for g in grid:
+            z[ys.index(g[keys[1]]), xs.index(g[keys[0]])] = _stat(g, metric, "mean")
+        im = ax.pcolormesh(range(len(xs) + 1), range(len(ys) + 1), z, shading="flat")
+        fig.colorbar(im, ax=ax)
+        ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:.3g}" for v in xs], fontsize=6, rotation=45)
+        ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:.3g}" for v in ys], fontsize=6)
+        ax.set_xlabel(keys[0], fontsize=7)
+        ax.set_ylabel(keys[1], fontsize=7)
+        ax.set_title(label, fontsize=8)
+        for axis, vals, k in ((ax.axvline, xs, keys[0]), (ax.axhline, ys, keys[1])):
+            if sigma_max is not None and k == "quantizer.measurement.sigma":
+                # the limit between grid cells, interpolated in index units
+                axis(float(np.interp(sigma_max, vals, np.arange(len(vals)) + 0.5)), color="w", lw=1.5, ls="--")
+    _save(fig, path)

@@ -19,7 +19,7 @@ from auvsym.files import LOCK_NAME, atomic_write, json_text, plain
 
 from . import figures
 from .html import render
-from .sweeps import BAND
+from auvsym.summary import BAND
 
 __all__ = ["build_report", "MARKER", "check_out_dir", "prepare_out_dir", "PAPER_CLAIMS"]
 

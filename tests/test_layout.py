@@ -13,8 +13,9 @@ import pytest
 
 ROOT = Path(__file__).parents[1]
 UPPER = ("verification", "codegen", "reports")
-#: The modules that may tie the packages above the core together.
-TIERS = {"auvsym.app"}
+#: The modules that may tie the packages above the core together: the
+#: application layer (the sweep is one of its commands, run on Dask workers).
+TIERS = {"auvsym.app", "auvsym.sweep"}
 PACKAGES = {"auvsym": ROOT / "auvsym", **{f"auvsym.{p}": ROOT / p for p in UPPER}}
 MODULES = {f"{pkg}.{path.stem}" if path.stem != "__init__" else pkg: path
            for pkg, folder in PACKAGES.items() for path in sorted(folder.glob("*.py"))}
@@ -116,7 +117,7 @@ def function_lengths(path):
 
 
 @pytest.mark.parametrize("module", ["app.py", "cli.py", "simulation.py", "fleet_step.py", "simulation_files.py",
-                                    "summary.py"])
+                                    "summary.py", "sweep.py", "sweep_files.py"])
 def test_application_and_runner_functions_are_short(module):
     long = [(name, n) for name, n in function_lengths(ROOT / "auvsym" / module) if n > 60]
     assert long == []

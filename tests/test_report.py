@@ -166,18 +166,24 @@ def test_figures_have_units_legends_captions(paper, captured, name, tmp_path):
     assert any(ax.get_legend() is not None for ax in axes) or fig.legends, name
 
 
-def test_a_diverging_sweep_point_is_a_result(short_paper, c_agents):
+def test_a_diverging_sweep_point_is_a_result(short_paper):
     # dt beyond the sampled loop's limit: the point diverges; the sweep reports it
-    from auvsym.reports.sweeps import _point
+    from auvsym.sweep import Axis, SweepDefinition, run_point
     bad = Path(short_paper).with_name("unstable.toml")
     bad.write_text(Path(short_paper).read_text().replace("dt = 1e-4", "dt = 2e-3"))
     from auvsym.scenario import load_scenario
-    row = _point((load_scenario(str(bad)), "sigma", 0.4, 2.0, c_agents))
-    assert row["diverged_at"] is not None and 0 < row["diverged_at"] < 2.0
-    assert row["steady_position_error"] is None
+    sc = load_scenario(str(bad))
+    d = SweepDefinition(sc, (Axis("quantizer.measurement.sigma", (0.4,)),), duration=2.0)
+    p = d.points()[0]
+    row = run_point(sc, p, 0, 2.0, d.key(p))
+    assert row["status"] == "diverged" and 0 < row["diverged_t"] < 2.0 and row["diverged_agent"] >= 1
+    assert row["steady_position_error_max"] is None
+    assert row["sampling_stable"] is False and row["spectral_radius"] > 1  # the admissibility check saw it coming
 
 
-@pytest.fixture(scope="module")
-def c_agents(tmp_path_factory):
-    from auvsym.app import compile_controllers
-    return compile_controllers("paper", tmp_path_factory.mktemp("ca")).per_agent
+def test_every_sweep_point_of_the_report_ran(report_run):
+    # the sigma and delta sweeps share one Dask cluster: no point may be lost between them
+    _, out = report_run
+    sweeps = json.loads((out / "report.json").read_text())["sweeps"]
+    rows = sweeps["sigma"] + sweeps["delta"]
+    assert len(rows) == 13 and all(r["status"] == "ok" for r in rows), [r["reason"] for r in rows]

@@ -1,0 +1,153 @@
+"""The files of a sweep: rows as they finish, resumption, the summary.
+
+``points.jsonl`` holds one JSON row per finished point, appended by a single
+``write`` of the whole line to a file opened for appending, then flushed to
+disk: a crash leaves at most one torn last line, which the next run drops.
+``points.csv`` holds the same rows (fixed columns). ``sweep.json`` is the
+sweep's definition, the engine and versions, the totals and, per grid point,
+the Monte-Carlo mean, std and max of each metric and the fraction of draws
+that diverged; it is rewritten (atomically) as the sweep ends.
+
+A rerun of the same definition (same digest) keeps the rows and skips their
+points. A changed definition starts a new sweep: the old files move to
+``previous/<old digest>/`` and are never mixed with the new rows.
+"""
+
+import csv
+import io
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .files import atomic_write, json_text, plain
+
+__all__ = ["SweepFiles", "aggregate", "ROW_COLUMNS", "FILES"]
+
+#: The columns of a row after the swept keys.
+ROW_COLUMNS = ("key", "grid", "draw", "status", "reason", "sigma_max", "eq28_holds", "spectral_radius",
+               "sampling_stable", "diverged_t", "diverged_agent")
+#: The files of a sweep directory (figures aside).
+FILES = ("points.jsonl", "points.csv", "sweep.json")
+
+
+class SweepFiles:
+    """The output directory of one sweep (the caller holds its lock).
+
+    Parameters
+    ----------
+    out : pathlib.Path
+    definition : dict
+        The sweep's definition (`auvsym.sweep.SweepDefinition.to_dict`).
+    digest : str
+        Its digest.
+    columns : sequence of str
+        The CSV columns.
+    notify : callable, optional
+        ``notify(text)`` when an older sweep is moved aside.
+    """
+
+    def __init__(self, out, definition, digest, columns, notify=None):
+        self.out, self.digest, self.columns = Path(out), digest, list(columns)
+        self.definition = definition
+        self.out.mkdir(parents=True, exist_ok=True)
+        old = _definition_digest(self.out)
+        if old is not None and old != digest:
+            aside = self.out / "previous" / old[:16]
+            aside.mkdir(parents=True, exist_ok=True)
+            for name in [*FILES, *(p.name for p in self.out.glob("*.png"))]:
+                if (self.out / name).exists():
+                    shutil.move(str(self.out / name), str(aside / name))
+            if notify:
+                notify(f"{self.out} held another sweep (definition {old[:16]}): moved to {aside}")
+        self.rows = self._read_rows() if old == digest else []
+        # the files start as exactly the rows kept (a torn last line dropped)
+        atomic_write(self.out / "points.jsonl", "".join(json.dumps(plain(r)) + "\n" for r in self.rows))
+        atomic_write(self.out / "points.csv", self._csv(self.rows, header=True))
+        self.write_summary({"state": "running"})
+
+    @property
+    def done(self):
+        """Keys of the points already finished."""
+        return {r["key"] for r in self.rows}
+
+    def _read_rows(self):
+        rows = []
+        try:
+            lines = (self.out / "points.jsonl").read_text().splitlines()
+        except OSError:
+            return rows
+        for line in lines:
+            try:
+                row = json.loads(line)
+            except ValueError:  # a torn last line of an interrupted run
+                continue
+            if isinstance(row, dict) and "key" in row:
+                rows.append(row)
+        return rows
+
+    def append(self, row):
+        """Add a finished point's row to both row files."""
+        self.rows.append(row)
+        _append(self.out / "points.jsonl", json.dumps(plain(row)) + "\n")
+        _append(self.out / "points.csv", self._csv([row], header=False))
+
+    def _csv(self, rows, header):
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, self.columns, extrasaction="ignore", lineterminator="\n")
+        if header:
+            w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in self.columns})
+        return buf.getvalue()
+
+    def write_summary(self, extra):
+        """``sweep.json``: the definition, its digest and `extra`."""
+        atomic_write(self.out / "sweep.json", json_text({"definition": self.definition, "digest": self.digest,
+                                                         **extra}))
+
+
+def _append(path, text):
+    """Append `text` by one write of a file opened for appending, then flush it to disk."""
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        data = text.encode()
+        while data:
+            data = data[os.write(fd, data):]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _definition_digest(out):
+    try:
+        return json.loads((out / "sweep.json").read_text()).get("digest")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def aggregate(rows, grid, metrics):
+    """Per grid point: the number of runs, the fraction that diverged, and the
+    mean, std and max of each metric over the runs that completed.
+
+    Parameters
+    ----------
+    rows : list of dict
+    grid : list of tuple
+        ``((key, value), ...)`` per grid point (`SweepDefinition.grid`).
+    metrics : sequence of str
+    """
+    out = []
+    for g, values in enumerate(grid):
+        runs = [r for r in rows if r["grid"] == g]
+        entry = {"grid": g, **dict(values), "runs": len(runs),
+                 "diverged_fraction": (sum(r["status"] == "diverged" for r in runs) / len(runs)) if runs else None,
+                 "failed": sum(r["status"] in ("failed", "inadmissible") for r in runs)}
+        for m in metrics:
+            vals = np.array([r[m] for r in runs if r.get(m) is not None], dtype=float)
+            entry[m] = ({"mean": float(vals.mean()), "std": float(vals.std()), "max": float(vals.max())}
+                        if vals.size else None)
+        out.append(entry)
+    return out

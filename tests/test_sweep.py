@@ -1,0 +1,218 @@
+"""Sweeps and Monte Carlo on Dask: definitions, files, and real clusters
+(a `dask scheduler` and `dask worker` processes on localhost)."""
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from auvsym import app
+from auvsym.cli import main
+from auvsym.errors import AuvsymError, ScenarioError
+from auvsym.scenario import load_scenario
+from auvsym.sweep import BOX, METRIC_COLUMNS, Axis, SweepDefinition, parse_values, perturbed
+from auvsym.sweep_files import SweepFiles, aggregate
+
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+DASK = shutil.which("dask") or str(Path(sys.executable).parent / "dask")
+
+
+@pytest.mark.parametrize("text, values", [("0.1,0.2,0.4", (0.1, 0.2, 0.4)), ("0:1:5", (0, 0.25, 0.5, 0.75, 1)),
+                                          ("log:10:1000:3", (10, 100, 1000)), ("7", (7,))])
+def test_values_lists_ranges_and_log_ranges(text, values):
+    assert np.allclose(parse_values(text), values, rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize("text", ["", "a,b", "1:2", "log:0:1:3", "1:2:0", "nan", "1,inf", "0:1:1000001"])
+def test_bad_values_are_refused_naming_the_text(text):
+    with pytest.raises(AuvsymError, match="--set"):
+        parse_values(text)
+
+
+def test_an_unknown_key_exits_2_naming_it_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["sweep", "paper", "--set", "gains.nope=1,2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "gains.nope" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    for argv in (["--set", "gains.k_ev"], ["--set", "gains.k_ev=1", "--set", "gains.k_ev=2"],
+                 ["--scheduler", "http://x:1"], ["--set", "graph.edges=1"]):
+        assert main(["sweep", "paper", *argv, "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+def test_definition_points_and_digest():
+    sc = load_scenario("paper")
+    d = SweepDefinition(sc, (Axis("quantizer.measurement.sigma", (0.2, 0.4)), Axis("gains.k_ev", (500.0, 1000.0, 2000.0))),
+                        monte_carlo=3, seed=1)
+    pts = d.points()
+    assert len(d.grid()) == 6 and len(pts) == 18
+    assert len({d.key(p) for p in pts}) == 18
+    assert d.grid()[1] == (("quantizer.measurement.sigma", 0.2), ("gains.k_ev", 1000.0))
+    other = SweepDefinition(sc, d.axes, monte_carlo=3, seed=2)
+    assert other.digest != d.digest and not {d.key(p) for p in pts} & {other.key(p) for p in other.points()}
+    with pytest.raises(AuvsymError, match="points"):
+        SweepDefinition(sc, (Axis("gains.k_ev", tuple(range(1, 1001))),), monte_carlo=1000)
+
+
+def test_monte_carlo_draws_are_reproducible_and_inside_the_box():
+    sc = load_scenario("paper")
+    a, b, c = perturbed(sc, 5, 0), perturbed(sc, 5, 0), perturbed(sc, 5, 1)
+    assert [x.eta0 for x in a.agents] == [x.eta0 for x in b.agents]
+    assert [x.eta0 for x in a.agents] != [x.eta0 for x in c.agents]
+    for base, moved in zip(sc.agents, a.agents):
+        d = np.subtract(moved.eta0, base.eta0)
+        assert np.all(np.abs(d[:3]) <= BOX["position"]) and np.all(np.abs(d[3:]) <= BOX["attitude"])
+        assert np.all(np.abs(np.subtract(moved.nu0, base.nu0)) <= BOX["velocity"])
+        assert np.any(d != 0)
+
+
+def test_with_values_validates_like_a_file():
+    sc = load_scenario("paper")
+    assert sc.with_values({"gains.k_ev": 500.0}).gains.k_ev == 500.0
+    with pytest.raises(ScenarioError, match="quantizer.measurement.sigma"):
+        sc.with_values({"quantizer.measurement.sigma": 1.5})
+
+
+def test_aggregate_of_monte_carlo_rows():
+    grid = [(("k", 1.0),), (("k", 2.0),)]
+    rows = [{"grid": 0, "status": "ok", "m": 1.0}, {"grid": 0, "status": "ok", "m": 3.0},
+            {"grid": 0, "status": "diverged", "m": None}, {"grid": 1, "status": "failed", "m": None}]
+    g0, g1 = aggregate(rows, grid, ["m"])
+    assert g0["runs"] == 3 and g0["diverged_fraction"] == pytest.approx(1 / 3)
+    assert g0["m"] == {"mean": 2.0, "std": 1.0, "max": 3.0}
+    assert g1["m"] is None and g1["failed"] == 1 and g1["k"] == 2.0
+
+
+def test_files_resume_drop_a_torn_line_and_never_mix_definitions(tmp_path):
+    cols = ["key", "grid", "status"]
+    f = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols)
+    f.append({"key": "p1", "grid": 0, "status": "ok"})
+    f.append({"key": "p2", "grid": 1, "status": "diverged"})
+    with open(tmp_path / "points.jsonl", "a") as h:
+        h.write('{"key": "p3", "gri')  # a run killed mid-write
+    again = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols)
+    assert again.done == {"p1", "p2"}
+    assert (tmp_path / "points.csv").read_text().splitlines() == ["key,grid,status", "p1,0,ok", "p2,1,diverged"]
+    new = SweepFiles(tmp_path, {"d": 2}, "b" * 64, cols, notify=lambda _: None)
+    assert new.done == set() and (tmp_path / "points.jsonl").read_text() == ""
+    old = tmp_path / "previous" / ("a" * 16)
+    assert len((old / "points.jsonl").read_text().splitlines()) == 2  # kept, the torn line dropped
+
+
+# ----- real clusters ----------------------------------------------------------------
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A `dask scheduler` and two `dask worker` processes on localhost (tcp),
+    each worker in a working, temporary and cache directory of its own."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    workers = []
+    for k in range(2):
+        home = tmp_path / f"worker{k}"
+        (home / "tmp").mkdir(parents=True)
+        env = {**os.environ, "TMPDIR": str(home / "tmp"), "AUVSYM_CACHE": str(home / "cache")}
+        p = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                              "--local-directory", str(home / "dask")], cwd=home, env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        procs.append(p)
+        workers.append(p)
+    from distributed import Client
+    with Client(address, timeout="30s") as c:
+        c.wait_for_workers(2, timeout=60)
+    yield address, workers
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+
+
+def rows_of(out):
+    return [json.loads(line) for line in (out / "points.jsonl").read_text().splitlines()]
+
+
+SIX = ["--set", "quantizer.measurement.sigma=0.2,0.4,0.6", "--set", "quantizer.input.delta=0.1,0.2"]
+
+
+@needs_cc
+def test_a_sweep_on_a_tcp_cluster_equals_plain_simulations(cluster, tmp_path, capsys):
+    address, _ = cluster
+    out = tmp_path / "sweep"
+    assert main(["sweep", "paper", *SIX, "--duration", "0.3", "--scheduler", address, "--out", str(out)]) == 0
+    rows = rows_of(out)
+    assert len(rows) == 6 and len({r["key"] for r in rows}) == 6
+    assert all(r["status"] == "ok" for r in rows)
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["totals"]["ok"] == 6 and summary["scheduler"] == address
+    assert (out / "sweep-heatmaps.png").stat().st_size > 0
+    base = load_scenario("paper")
+    for r in rows:
+        sc = base.with_values({"quantizer.measurement.sigma": r["quantizer.measurement.sigma"],
+                               "quantizer.input.delta": r["quantizer.input.delta"]})
+        # the chunk in the CasADi VM: bit for bit the compiled one (test_fleet_step), without a compile per point
+        s = app.simulate(sc, duration=0.3, jit=False).summary
+        expected = {**{f"steady_{m}": getattr(s.steady_state, m) for m in ("position_error_max", "centroid_error")},
+                    **{f"final_{m}": getattr(s.final, m) for m in ("position_error_max", "formation_error_max")},
+                    "tau_peak": float(np.max(s.tau_peak)), "switches": int(np.sum(s.switches))}
+        for k, v in expected.items():
+            assert r[k] == pytest.approx(v, rel=1e-12, abs=0), k
+    assert set(METRIC_COLUMNS) <= set((out / "points.csv").read_text().splitlines()[0].split(","))
+
+
+@pytest.mark.slow  # 20 s
+@needs_cc
+def test_a_sweep_survives_a_worker_killed_mid_point(cluster, tmp_path):
+    address, workers = cluster
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "auvsym", "sweep", "paper", *SIX, "--duration", "1.0",
+                             "--scheduler", address, "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "points.jsonl").exists() or not rows_of(out):
+        time.sleep(0.2)
+        assert time.time() < deadline and proc.poll() is None
+    os.killpg(workers[0].pid, signal.SIGKILL)  # while it runs its next point
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    rows = rows_of(out)
+    assert len(rows) == 6 and len({r["key"] for r in rows}) == 6 and all(r["status"] == "ok" for r in rows)
+
+
+@needs_cc
+def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path):
+    out = tmp_path / "sweep"
+    argv = [sys.executable, "-m", "auvsym", "sweep", "paper", "--set", "gains.k_ev=600,800,1000,1200",
+            "--duration", "0.3", "--workers", "1", "--out", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not ((out / "points.jsonl").exists() and rows_of(out)):
+        time.sleep(0.1)
+        assert time.time() < deadline and proc.poll() is None
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    first = rows_of(out)
+    assert 1 <= len(first) < 4
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    rows = rows_of(out)
+    assert len(rows) == 4 and len({r["key"] for r in rows}) == 4
+    assert rows[:len(first)] == first  # the finished points were kept, not run again
+    assert f"{4 - len(first)} run now, {len(first)} done before" in res.stdout
