@@ -206,13 +206,13 @@ def run_point(scenario, point, seed, duration, key):
     Returns
     -------
     dict
-        ``key``, ``grid``, ``draw``, the axis values, ``status`` (``ok``,
+        ``key``, ``grid``, ``draw``, ``seed`` (of the draw), the axis values, ``status`` (``ok``,
         ``diverged``, ``inadmissible`` or ``failed``), ``reason``, the
         admissibility readings, `METRIC_COLUMNS` and ``wall_time_s``.
     """
     start = time.perf_counter()
-    row = {"key": key, "grid": point.grid, "draw": point.draw, **dict(point.values), "status": "ok",
-           "reason": None}
+    row = {"key": key, "grid": point.grid, "draw": point.draw, "seed": seed if point.draw is not None else None,
+           **dict(point.values), "status": "ok", "reason": None}
     try:
         sc = scenario.with_values(dict(point.values))
         if point.draw is not None:
@@ -397,7 +397,7 @@ class SweepResult:
     out: object  #: pathlib.Path of the sweep directory
     rows: list  #: every row, those of earlier runs of the same sweep first
     computed: int  #: points run by this call (the others were already done)
-    summary: dict  #: the content of ``sweep.json``
+    summary: dict  #: the content of ``sweep.json`` (plain JSON data)
     figures: dict  #: figure id -> path
 
 
@@ -428,7 +428,7 @@ def run_sweep(definition, out=None, scheduler="local", workers=None, progress=No
     check_scheduler(scheduler)
     out = Path(out) if out is not None else app.default_out(definition.scenario, "sweep")
     points = definition.points()
-    columns = [*ROW_COLUMNS[:3], *(a.key for a in definition.axes), *ROW_COLUMNS[3:], *METRIC_COLUMNS,
+    columns = [*ROW_COLUMNS[:4], *(a.key for a in definition.axes), *ROW_COLUMNS[4:], *METRIC_COLUMNS,
                "wall_time_s"]
     with output_dir(out) as out:
         files = SweepFiles(out, definition.to_dict(), definition.digest, columns, say)
@@ -449,8 +449,7 @@ def run_sweep(definition, out=None, scheduler="local", workers=None, progress=No
         summary = _summary(definition, files.rows, scheduler, time.perf_counter() - start, aggregate)
         figures = _figures(definition, summary, out)
         summary["figures"] = {k: p.name for k, p in figures.items()}
-        files.write_summary(summary)
-        return SweepResult(out, list(files.rows), len(todo), summary, figures)
+        return SweepResult(out, list(files.rows), len(todo), files.write_summary(summary), figures)
 
 
 def _summary(definition, rows, scheduler, wall, aggregate):

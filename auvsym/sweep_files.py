@@ -27,7 +27,7 @@ from .files import atomic_write, json_text, plain
 __all__ = ["SweepFiles", "aggregate", "ROW_COLUMNS", "FILES"]
 
 #: The columns of a row after the swept keys.
-ROW_COLUMNS = ("key", "grid", "draw", "status", "reason", "sigma_max", "eq28_holds", "spectral_radius",
+ROW_COLUMNS = ("key", "grid", "draw", "seed", "status", "reason", "sigma_max", "eq28_holds", "spectral_radius",
                "sampling_stable", "diverged_t", "diverged_agent")
 #: The files of a sweep directory (figures aside).
 FILES = ("points.jsonl", "points.csv", "sweep.json")
@@ -104,9 +104,10 @@ class SweepFiles:
         return buf.getvalue()
 
     def write_summary(self, extra):
-        """``sweep.json``: the definition, its digest and `extra`."""
-        atomic_write(self.out / "sweep.json", json_text({"definition": self.definition, "digest": self.digest,
-                                                         **extra}))
+        """Write ``sweep.json``: the definition, its digest and `extra`; return its content."""
+        content = plain({"definition": self.definition, "digest": self.digest, **extra})
+        atomic_write(self.out / "sweep.json", json_text(content))
+        return content
 
 
 def _append(path, text):

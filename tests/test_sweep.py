@@ -216,3 +216,20 @@ def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path):
     assert len(rows) == 4 and len({r["key"] for r in rows}) == 4
     assert rows[:len(first)] == first  # the finished points were kept, not run again
     assert f"{4 - len(first)} run now, {len(first)} done before" in res.stdout
+
+
+@needs_cc
+def test_monte_carlo_rows_and_their_aggregates(tmp_path, capsys):
+    out = tmp_path / "mc"
+    assert main(["sweep", "paper", "--set", "gains.k_ev=1000", "--monte-carlo", "3", "--seed", "4",
+                 "--duration", "0.2", "--workers", "1", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    rows = sorted(rows_of(out), key=lambda r: r["draw"])
+    assert [r["draw"] for r in rows] == [0, 1, 2] and all(r["seed"] == 4 for r in rows)
+    finals = np.array([r["final_position_error_max"] for r in rows])
+    assert len(set(finals)) == 3  # three different initial states
+    (g,) = summary["grid"]
+    assert g["runs"] == 3 and g["diverged_fraction"] == 0.0
+    assert g["final_position_error_max"] == pytest.approx({"mean": finals.mean(), "std": finals.std(),
+                                                           "max": finals.max()}, rel=1e-15)
+    assert summary == json.loads((out / "sweep.json").read_text())

@@ -69,6 +69,7 @@ class FleetLyapunov:
         self.scenario, self.theorem = scenario, theorem
         self.loop = FleetClosedLoop(scenario, controller, quantize)
         self.l = theorem.l if l is None else l
+        self._mapped = {}
 
     @functools.cached_property
     def function(self):
@@ -163,9 +164,10 @@ class FleetLyapunov:
             Each output of `function`, one row per sample.
         """
         size = samples["t"].size
-        f = (self.compiled if size >= 1000 else None) or self.function
-        out = Buffered(f.map(size, "thread", 2))(samples["e1"].T, samples["e2"].T, samples["e_v"].T,
-                                                 samples["t"].reshape(1, -1))
+        if size not in self._mapped:  # the map over `size` samples and its buffers, made once
+            f = (self.compiled if size >= 1000 else None) or self.function
+            self._mapped[size] = Buffered(f.map(size, "thread", 2))
+        out = self._mapped[size](samples["e1"].T, samples["e2"].T, samples["e_v"].T, samples["t"].reshape(1, -1))
         # one row per sample; a scalar output is a vector (size,), even for size = 1
         return {k: v.T.copy() if k == "x" else v[0].copy() for k, v in zip(_OUT, out)}
 
