@@ -506,7 +506,7 @@ class MappedFleetStep(FleetStep):
         """V1, V2, V3 (26), (32), (37) and the metrics, summed in agent order."""
         n = self.n
         # e_cc (26): the incidence as sparse data, each edge summed over its two agents in order
-        ecc = ca.vec(ca.mtimes(E1, ca.sparsify(ca.DM(self.scenario.graph.incidence))))
+        ecc = ca.vec(ca.mtimes(E1, _sparse(self.scenario.graph.incidence)))
         V1 = 0.5 * ca.dot(ecc, ecc)
         n1, n2, nv, q2, qv = self._group_apply(self._agent_norms, [E1, E2, Ev])
         V2 = 0.5 * ca.sum2(q2)
@@ -528,6 +528,15 @@ class MappedFleetStep(FleetStep):
         a, b = ca.SX.sym("a", 3), ca.SX.sym("b", 3)
         dist = ca.Function("pair_distance", [a, b], [ca.norm_2(a - b)]).map(len(pairs), "serial")
         return ca.mmax(dist(E1[:, [i for i, _ in pairs]], E1[:, [j for _, j in pairs]]))
+
+
+def _sparse(matrix):
+    """A dense NumPy matrix as a sparse ``ca.DM`` of its nonzeros (what
+    ``ca.sparsify(ca.DM(matrix))`` gives, without the dense DM: 0.17 s for
+    the incidence of a 1000-agent ring)."""
+    cols, rows = np.nonzero(matrix.T)  # column-major, the order of a DM's nonzeros
+    return ca.DM(ca.Sparsity.triplet(matrix.shape[0], matrix.shape[1], rows.tolist(), cols.tolist()),
+                 matrix[rows, cols])
 
 
 def _first_flag(bad, k, flag):

@@ -24,6 +24,7 @@ This module ties the core to ``auvsym.verification`` (admissibility) and
 """
 
 import dataclasses
+import functools
 import itertools
 import math
 import re
@@ -172,7 +173,7 @@ class SweepDefinition:
                 "monte_carlo": self.monte_carlo, "seed": self.seed, "duration": self.duration,
                 "box": BOX}
 
-    @property
+    @functools.cached_property
     def digest(self):
         """SHA-256 of `to_dict`: a changed definition is a different sweep."""
         return content_digest(self.to_dict())

@@ -59,7 +59,7 @@ def controller_figures(work, quick):
     gen = generate(sc, out_dir=work / "codegen")
     t_gen = time.perf_counter() - t0
     t0 = time.perf_counter()
-    so = compile_shared(gen)
+    so = compile_shared(gen, cache=False)  # the compile itself, not a cache hit
     t_compile = time.perf_counter() - t0
     exe = work / "bench_controller"
     run_compiler([*GENERATED_C_FLAGS, f"-I{gen.out_dir}", str(HERE / "bench_controller.c"),
@@ -203,10 +203,16 @@ def simulation_figures(lib, quick):
 
 
 def _peak_memory(duration, scenario="paper"):
-    """Peak RSS (MB) of ``auvsym simulate SCENARIO --duration ...`` in a fresh process."""
-    code = ("import resource, sys; from auvsym.cli import main; "
+    """Peak RSS (MB) of ``auvsym simulate SCENARIO --duration ...`` in a fresh process.
+
+    Read as ``VmHWM`` of ``/proc/self/status``, the peak of the process's own
+    address space: ``ru_maxrss`` survives ``exec`` and would count the pages
+    of this (large, after the scaling runs) benchmark process the child was
+    forked from (it read 1 038 MB for a run whose own peak is 374 MB)."""
+    code = ("import re, resource, sys; from auvsym.cli import main; "
             f"main(['simulate', sys.argv[2], '--duration', '{duration}', '--out', sys.argv[1]]); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "m = re.search(r'VmHWM:\\s+(\\d+) kB', open('/proc/self/status').read()); "
+            "print(m.group(1) if m else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
     out = subprocess.run([sys.executable, "-c", code, tempfile.mkdtemp(), str(scenario)], capture_output=True,
                          text=True, check=True)
     return int(out.stdout.split()[-1]) / 1024.0

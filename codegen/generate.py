@@ -172,7 +172,7 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
     }
 
 
-def compile_shared(gen, check=True, cached=False):
+def compile_shared(gen, check=True, cached=False, cache=True):
     """Build ``<prefix>.so`` from the generated C and the API with the system
     compiler (strict flags, warnings are errors) and check that
     ``casadi.external`` loads it and agrees with the CasADi Function.
@@ -187,6 +187,8 @@ def compile_shared(gen, check=True, cached=False):
         Return the library's path in the cache (content-addressed: the same
         in every process and for every output directory, so that code linked
         against it is cached too) instead of its copy in ``gen.out_dir``.
+    cache : bool
+        Use the cache at all (False: always compile, e.g. to time it).
 
     Returns
     -------
@@ -210,7 +212,7 @@ def compile_shared(gen, check=True, cached=False):
             objs.append(str(obj))
         run_compiler(["-shared", *objs, "-o", str(target), "-lm"])
 
-    library = cached_library(so.name, key, build)
+    library = cached_library(so.name, key, build, cache)
     atomic_write(so, library.read_bytes())  # a unique temporary next to `so`, then renamed
     if cached:
         so = library
