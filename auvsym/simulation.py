@@ -203,7 +203,8 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
         return SimulationResult(scenario, data, build_summary(scenario, sim, data, acc, steps, wall, True), True)
     k_bad, col = diverged
     agent, what = _diagnose(sim, col)
-    summary = build_summary(scenario, sim, data, acc, k_bad, wall, False, Divergence(k_bad * dt, agent, what))
+    # the accumulators are those of the last complete chunk: so is the step count
+    summary = build_summary(scenario, sim, data, acc, done, wall, False, Divergence(k_bad * dt, agent, what))
     who = f"agent {agent}" if agent else "the fleet"
     raise DivergenceError(f"simulation diverged at t = {k_bad * dt:.6g} s, {who}: {what}",
                           SimulationResult(scenario, data, summary, False))
