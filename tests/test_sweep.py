@@ -233,3 +233,13 @@ def test_monte_carlo_rows_and_their_aggregates(tmp_path, capsys):
     assert g["final_position_error_max"] == pytest.approx({"mean": finals.mean(), "std": finals.std(),
                                                            "max": finals.max()}, rel=1e-15)
     assert summary == json.loads((out / "sweep.json").read_text())
+
+
+def test_a_point_beyond_delta_uniqueness_is_an_inadmissible_row():
+    # eq. (49) has a unique tau only for delta < 1/x* = 0.8336: the point is a row with the reason
+    from auvsym.sweep import run_point
+    sc = load_scenario("paper")
+    d = SweepDefinition(sc, (Axis("quantizer.input.delta", (0.9,)),))
+    p = d.points()[0]
+    row = run_point(sc, p, 0, 0.1, d.key(p))
+    assert row["status"] == "inadmissible" and "1/x*" in row["reason"] and "quantizer.input.delta" in row["reason"]
