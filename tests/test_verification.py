@@ -392,3 +392,27 @@ def test_compiled_fleet_lyapunov_functions_equal_the_virtual_machine_bit_for_bit
     for name, v in zip(_OUT, vm):
         v = np.array(v).T
         assert np.array_equal(compiled[name], v if name == "x" else v[:, 0], equal_nan=True), name
+
+
+@pytest.mark.parametrize("sigma", [0.05, 0.1, 0.3, 0.6, 0.9])
+def test_quantizer_bounds_hold_at_their_band_edges_for_every_sigma(sigma):
+    # at a band edge the bound holds with equality; the computed margin is a
+    # rounding of a few ulps of |u|, which is many ulps of sigma |u| for small
+    # sigma: no false "fails" (it said fails at sigma = 0.05 and 0.1 before)
+    sc = load_scenario("paper")
+    sc = sc.with_changes(measurement=MeasurementQuantizer("logarithmic", sigma, sc.measurement.u0),
+                         input=InputQuantizer("hysteresis", min(sigma, 0.8), sc.input.u_min))
+    for check in (quantizer_claims.check_log_sector, quantizer_claims.check_lemma1):
+        r = check(sc, np.random.default_rng(0), 10_000)
+        assert r.holds and r.violations == 0, (check.__name__, r.worst, r.counterexample)
+
+
+@pytest.mark.parametrize("sigma", [0.05, 0.6])
+def test_log_sector_still_catches_a_quantizer_off_by_one_part_in_a_billion(sigma):
+    # the rounding allowance is ulps: a real error of 1e-9 relative is far beyond it
+    sc = load_scenario("paper")
+    m = MeasurementQuantizer("logarithmic", sigma, sc.measurement.u0)
+    sc = sc.with_changes(measurement=m)
+    off = lambda u: log_quantize(u, m.sigma, m.u0) * (1 + 1e-9)  # noqa: E731
+    r = quantizer_claims.check_log_sector(sc, np.random.default_rng(0), 10_000, quantize=off)
+    assert not r.holds and r.violations > 0

@@ -11,8 +11,19 @@ from .samplers import hysteresis_probe, log_quantizer_probe
 
 __all__ = ["check_eq8_printed", "check_log_sector", "check_lemma1", "check_remark4"]
 
-#: Slack for the divisions by (1 -+ sigma) that define the bands: a few ulps.
-BAND_RTOL = 4e-16
+#: Rounding allowance, in ulps of ``|u| + |Q(u)|``, where a bound holds with
+#: equality: at a band edge ``|Q(u) - u| = sigma |u|`` exactly in real
+#: numbers, and the computed ``|Q - u|`` carries the rounding of ``u``, of
+#: ``Q`` (a power and a product) and of the subtraction, each within an ulp or
+#: two of the larger operand. Scaling it by ``sigma |u|`` instead (as before)
+#: made a rounding of 5e-18 at sigma = 0.05 a "fails" verdict: an ulp of
+#: ``|u|`` is 20 ulps of ``sigma |u|`` there. A real violation is O(sigma |u|).
+ROUNDING_ULPS = 4
+
+
+def _allowance(*values):
+    """`ROUNDING_ULPS` ulps of the sum of the magnitudes of `values`."""
+    return ROUNDING_ULPS * np.finfo(float).eps * sum(np.abs(v) for v in values)
 
 
 def _evaluate(expr_of, size, *values):
@@ -62,7 +73,7 @@ def check_log_sector(scenario, rng, samples, quantize=None):
     u, Q = _probe_log(m, rng, samples, quantize)
     a = np.abs(u)
     outside = a >= m.u0 / (1 + m.sigma)
-    margin = np.where(outside, m.sigma * a * (1 + BAND_RTOL) - np.abs(Q - u), -np.abs(Q))
+    margin = np.where(outside, m.sigma * a - np.abs(Q - u) + _allowance(u, Q), -np.abs(Q))
     margin = np.minimum(margin, np.where(u * Q >= 0, np.inf, u * Q))
     k = int(np.argmin(margin))
     return CheckResult(
@@ -70,7 +81,8 @@ def check_log_sector(scenario, rng, samples, quantize=None):
         int((margin < 0).sum()), float(margin[k]),
         None if margin.min() >= 0 else {"u": float(u[k]), "Q(u)": float(Q[k])},
         f"{int(outside.sum())} samples outside the dead zone (incl. band edges), "
-        f"{int((~outside).sum())} inside; worst margin {margin[k]:.3g}")
+        f"{int((~outside).sum())} inside; worst margin {margin[k]:.3g} (with a rounding allowance of "
+        f"{ROUNDING_ULPS} ulps of |u| + |Q(u)| where the bound holds with equality)")
 
 
 def check_lemma1(scenario, rng, samples, step=None, sequences=4):
@@ -96,7 +108,7 @@ def check_lemma1(scenario, rng, samples, step=None, sequences=4):
     u, q = us.T.ravel(), q.ravel()
     a, mu = np.abs(u), np.abs(q - u)
     big = a >= inp.u_min
-    margin = np.where(big, inp.delta * a * (1 + BAND_RTOL) - mu, inp.u_min - mu)
+    margin = np.where(big, inp.delta * a - mu + _allowance(u, q), inp.u_min - mu)
     k = int(np.argmin(margin))
     return CheckResult(
         "lemma1", claim, "paper", "sampled", bool(margin.min() >= 0), u.size,
