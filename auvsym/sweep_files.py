@@ -17,6 +17,7 @@ import csv
 import io
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -54,14 +55,17 @@ class SweepFiles:
         self.definition = definition
         self.out.mkdir(parents=True, exist_ok=True)
         old = _definition_digest(self.out)
-        if old is not None and old != digest:
-            aside = self.out / "previous" / old[:16]
+        leftover = old is None and any((self.out / name).exists() for name in FILES)
+        if (old is not None and old != digest) or leftover:
+            # a digest read back is a path component only if it is hex, as we write it
+            aside = _free(self.out / "previous" / (old[:16] if old else "unidentified"))
             aside.mkdir(parents=True, exist_ok=True)
             for name in [*FILES, *(p.name for p in self.out.glob("*.png"))]:
                 if (self.out / name).exists():
                     shutil.move(str(self.out / name), str(aside / name))
             if notify:
-                notify(f"{self.out} held another sweep (definition {old[:16]}): moved to {aside}")
+                notify(f"{self.out} held another sweep (definition {old[:16] if old else 'unknown'}): "
+                       f"moved to {aside}")
         self.rows = self._read_rows() if old == digest else []
         # the files start as exactly the rows kept (a torn last line dropped)
         atomic_write(self.out / "points.jsonl", "".join(json.dumps(plain(r)) + "\n" for r in self.rows))
@@ -123,10 +127,21 @@ def _append(path, text):
 
 
 def _definition_digest(out):
+    """The digest in ``out/sweep.json`` if it is one (64 hex digits), else None."""
     try:
-        return json.loads((out / "sweep.json").read_text()).get("digest")
+        digest = json.loads((out / "sweep.json").read_text()).get("digest")
     except (OSError, ValueError, AttributeError):
         return None
+    return digest if isinstance(digest, str) and re.fullmatch(r"[0-9a-f]{64}", digest) else None
+
+
+def _free(path):
+    """`path`, or `path`-2, -3, ... if it exists."""
+    k, candidate = 1, path
+    while candidate.exists():
+        k += 1
+        candidate = path.with_name(f"{path.name}-{k}")
+    return candidate
 
 
 def aggregate(rows, grid, metrics):

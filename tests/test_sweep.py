@@ -243,3 +243,18 @@ def test_a_point_beyond_delta_uniqueness_is_an_inadmissible_row():
     p = d.points()[0]
     row = run_point(sc, p, 0, 0.1, d.key(p))
     assert row["status"] == "inadmissible" and "1/x*" in row["reason"] and "quantizer.input.delta" in row["reason"]
+
+
+def test_a_sweep_json_that_is_not_ours_is_moved_aside_never_followed(tmp_path):
+    # sweep.json names the directory an older sweep is moved to: only a hex
+    # digest is used as a path; anything else is "unidentified", and nothing is lost
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps({"digest": "../../escaped"}))
+    (out / "points.jsonl").write_text('{"key": "x", "grid": 0}\n')
+    SweepFiles(out, {"d": 1}, "c" * 64, ["key"])
+    assert not (tmp_path / "escaped").exists() and not list(tmp_path.glob("*scaped*"))
+    assert (out / "previous" / "unidentified" / "points.jsonl").read_text() == '{"key": "x", "grid": 0}\n'
+    (out / "sweep.json").write_text(json.dumps({"digest": "../../escaped"}))
+    SweepFiles(out, {"d": 1}, "c" * 64, ["key"])  # a second time: a directory of its own
+    assert (out / "previous" / "unidentified-2" / "sweep.json").exists()
