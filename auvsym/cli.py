@@ -253,7 +253,7 @@ def cmd_simulate(args):
 def cmd_sweep(args):
     res = app.sweep(args.scenario, sets=args.set or (), monte_carlo=args.monte_carlo, seed=args.seed,
                     duration=args.duration, scheduler=args.scheduler, workers=args.workers, out=args.out,
-                    progress=_SweepProgress(), notify=_progress)
+                    progress=_sweep_progress, notify=_progress)
     if args.json:
         print(json_text(res.summary), end="")
         return EXIT_OK
@@ -267,12 +267,9 @@ def cmd_sweep(args):
     return EXIT_OK
 
 
-class _SweepProgress:
+def _sweep_progress(done, total, failures, eta):
     """Points done / total, failures and ETA on stderr."""
-
-    def __call__(self, done, total, failures, eta):
-        print(f"auvsym: sweep: {done}/{total} points, {failures} failed, ETA {eta:.0f} s", file=sys.stderr,
-              flush=True)
+    print(f"auvsym: sweep: {done}/{total} points, {failures} failed, ETA {eta:.0f} s", file=sys.stderr, flush=True)
 
 
 def cmd_report(args):

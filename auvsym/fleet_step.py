@@ -60,8 +60,8 @@ def block_length(save_every, nw, limit=BLOCK_MAX):
 def out_of_bounds(x, tau, e1_norm):
     """1 where an agent's state left the `SANITY` bounds (a non-finite pose,
     velocity or force, ``|e1| > SANITY["e1"]``, ``|nu| > SANITY["nu"]``, or
-    ``|pitch| >= PITCH_LIMIT``), else 0: the test `auvsym.simulation`
-    applies to the records, evaluated inside the step."""
+    ``|pitch| >= PITCH_LIMIT``), else 0: the divergence test of
+    `auvsym.simulation`, evaluated inside the step at every step."""
     total = ca.sum1(x) + ca.sum1(tau)
     return ca.logic_or(ca.logic_or(ca.logic_not(total - total == 0), e1_norm > SANITY["e1"]),
                        ca.logic_or(ca.norm_2(x[6:12]) > SANITY["nu"], ca.fabs(x[4]) >= PITCH_LIMIT))

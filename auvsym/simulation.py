@@ -217,11 +217,9 @@ def _retrace(sim, step, z, w, done, k_flag, save_every, saved):
     the bad step to `saved`; returns ``(bad step, its record column)``."""
     m = k_flag - done + 1
     _, rec = _BufferedRunner(sim.chunk_runner(step, m, compiled=False))(z, w[:, :m])
-    j = _first_bad(sim, rec)
-    j = m - 1 if j is None else j  # the records' own test agrees but for rounding at a bound
-    keep = (np.arange(done, done + j) % save_every) == 0
-    saved.append(rec[:, :j][:, keep])
-    return done + j, rec[:, j]
+    keep = (np.arange(done, k_flag) % save_every) == 0
+    saved.append(rec[:, :m - 1][:, keep])
+    return k_flag, rec[:, m - 1]
 
 
 class _BufferedRunner(Buffered):
@@ -241,18 +239,6 @@ def _noise(rng, scenario, sim, k):
     # one draw of (k, nw): step after step, so the stream does not depend on the chunking
     bound = np.r_[np.tile(dist.noise_bound, sim.n), np.full(sim.nw - 6 * sim.n, dist.measurement_noise)]
     return (rng.uniform(-1, 1, (k, sim.nw)) * bound).T
-
-
-def _first_bad(sim, rec):
-    """Index of the first record beyond the sanity bounds, or None."""
-    d = sim.unpack(rec)
-    with np.errstate(over="ignore", invalid="ignore"):  # diverged states overflow the norms
-        bad = ~np.isfinite(rec).all(axis=0)
-        bad |= (np.linalg.norm(d["e1"], axis=2) > SANITY["e1"]).any(axis=1)
-        bad |= (np.linalg.norm(d["nu"], axis=2) > SANITY["nu"]).any(axis=1)
-        bad |= (np.abs(d["eta"][:, :, 4]) >= PITCH_LIMIT).any(axis=1)
-    idx = np.flatnonzero(bad)
-    return int(idx[0]) if idx.size else None
 
 
 def _diagnose(sim, col):

@@ -29,13 +29,15 @@ import itertools
 import math
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 
 from .errors import AuvsymError, AuvsymRuntimeError, ScenarioError
-from .files import digest as content_digest
+from .files import digest as content_digest, output_dir
 from .scenario import Scenario
 from .summary import METRICS, convergence_time
+from .sweep_files import ROW_COLUMNS, SweepFiles, aggregate
 
 __all__ = ["Axis", "Point", "SweepDefinition", "SweepResult", "parse_values", "perturbed", "run_point",
            "run_points", "run_sweep", "report_sweeps", "cluster", "check_scheduler", "BOX", "METRIC_COLUMNS",
@@ -212,8 +214,7 @@ def run_point(scenario, point, seed, duration, key):
         admissibility readings, `METRIC_COLUMNS` and ``wall_time_s``.
     """
     start = time.perf_counter()
-    row = {"key": key, "grid": point.grid, "draw": point.draw, "seed": seed if point.draw is not None else None,
-           **dict(point.values), "status": "ok", "reason": None}
+    row = {**_row_head(point, seed, key), "status": "ok", "reason": None}
     try:
         sc = scenario.with_values(dict(point.values))
         if point.draw is not None:
@@ -225,6 +226,12 @@ def run_point(scenario, point, seed, duration, key):
         row.update(_simulate(sc, duration))
     row["wall_time_s"] = time.perf_counter() - start
     return row
+
+
+def _row_head(point, seed, key):
+    """The columns that identify a point's row."""
+    return {"key": key, "grid": point.grid, "draw": point.draw, "seed": seed if point.draw is not None else None,
+            **dict(point.values)}
 
 
 def _admissibility(sc):
@@ -298,8 +305,8 @@ def run_points(definition, points, scheduler="local", workers=None, on_row=None,
         try:
             row = fut.result()
         except Exception as exc:  # noqa: BLE001 -- a task that fails (its worker killed too often) is a row
-            row = {"key": definition.key(p), "grid": p.grid, "draw": p.draw, **dict(p.values),
-                   "status": "failed", "reason": f"{type(exc).__name__}: {exc}", "wall_time_s": None}
+            row = {**_row_head(p, definition.seed, definition.key(p)), "status": "failed",
+                   "reason": f"{type(exc).__name__}: {exc}", "wall_time_s": None}
         rows.append(row)
         if on_row:
             on_row(row)
@@ -420,11 +427,7 @@ def run_sweep(definition, out=None, scheduler="local", workers=None, progress=No
     -------
     SweepResult
     """
-    from pathlib import Path
-
     from . import app
-    from .files import output_dir
-    from .sweep_files import ROW_COLUMNS, SweepFiles, aggregate
     say = notify or (lambda _: None)
     check_scheduler(scheduler)
     out = Path(out) if out is not None else app.default_out(definition.scenario, "sweep")
@@ -447,13 +450,13 @@ def run_sweep(definition, out=None, scheduler="local", workers=None, progress=No
                 progress(len(files.rows), len(points), failures[0], eta)
         if todo:
             run_points(definition, todo, scheduler, workers, on_row)
-        summary = _summary(definition, files.rows, scheduler, time.perf_counter() - start, aggregate)
+        summary = _summary(definition, files.rows, scheduler, time.perf_counter() - start)
         figures = _figures(definition, summary, out)
         summary["figures"] = {k: p.name for k, p in figures.items()}
         return SweepResult(out, list(files.rows), len(todo), files.write_summary(summary), figures)
 
 
-def _summary(definition, rows, scheduler, wall, aggregate):
+def _summary(definition, rows, scheduler, wall):
     import casadi
     import distributed
 

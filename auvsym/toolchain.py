@@ -138,22 +138,23 @@ def cached_library(name, key, build, cache=True):
     if cache and cached.is_file():
         return cached
     build_dir = Path(tempfile.mkdtemp(prefix="auvsym-build-"))
+    built, result = build_dir / name, None
     try:
-        built = build_dir / name
         build(built)
         if cache:
             try:
                 cached.parent.mkdir(parents=True, exist_ok=True)
                 atomic_write(cached, built.read_bytes())  # a unique temporary, then renamed
-                shutil.rmtree(build_dir, ignore_errors=True)
                 return cached
             except (OSError, AuvsymRuntimeError):  # an unwritable cache only costs the next compile
                 pass
-    except BaseException:
-        shutil.rmtree(build_dir, ignore_errors=True)
-        raise
-    atexit.register(shutil.rmtree, build_dir, True)  # loaded from there until this process ends
-    return built
+        result = built
+        return built
+    finally:
+        if result is None:  # failed, or copied to the cache
+            shutil.rmtree(build_dir, ignore_errors=True)
+        else:  # loaded from there until this process ends
+            atexit.register(shutil.rmtree, build_dir, True)
 
 
 def compile_function(f, directory, libraries=(), cache=True):

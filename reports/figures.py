@@ -243,7 +243,8 @@ def sweep_figures(keys, grid, out, sigma_max=None):
     """The figures of a sweep (`auvsym.sweep.run_sweep`): for one swept key a
     line per metric (Monte-Carlo mean, a band of +- one std, and the fraction
     of diverged runs); for two, a heatmap of each metric's mean; none for
-    more. Where sigma is swept, the eq. (28) limit `sigma_max` is drawn.
+    more. `sigma_max`, given only where sigma is swept, is drawn as the eq.
+    (28) limit.
 
     Returns
     -------
@@ -286,12 +287,12 @@ def _sweep_lines(key, grid, path, sigma_max):
     axes[-1].set_ylim(-0.05, 1.05)
     axes[-1].set_ylabel("diverged fraction", fontsize=7)
     axes[-1].set_xlabel(key)
-    for ax in axes:
-        if sigma_max is not None and key == "quantizer.measurement.sigma":
+    title = f"sweep of {key}"
+    if sigma_max is not None:  # given where sigma is the swept key
+        for ax in axes:
             ax.axvline(sigma_max, color="k", lw=1)
-    axes[0].set_title(f"sweep of {key}" + (f" (line: eq. (28) limit sigma_max = {sigma_max:.4g})"
-                                           if sigma_max is not None and key == "quantizer.measurement.sigma" else ""),
-                      fontsize=8)
+        title += f" (line: eq. (28) limit sigma_max = {sigma_max:.4g})"
+    axes[0].set_title(title, fontsize=8)
     _save(fig, path)
 
 

@@ -90,7 +90,8 @@ class SampledLinearization:
 
         Returns
         -------
-        dict with ``A1``, ``B1``, ``Ks``, ``Kc``, ``lambdas``, or None
+        dict with ``A1``, ``B1`` and ``gains`` (``K_s + lambda_k K_c`` per
+        mode), or None
         """
         n, L = self.B.shape[1] // 6, self.laplacian
         (A1, B1), scale = self._blocks[0], np.abs(self.K).max() or 1.0
@@ -101,7 +102,7 @@ class SampledLinearization:
         Ks = self.K[0:6, 0:12] - L[0, 0] * Kc
         if np.abs(np.kron(np.eye(n), Ks) + np.kron(L, Kc) - self.K).max() > 1e-9 * scale:
             return None
-        return {"A1": A1, "B1": B1, "Ks": Ks, "Kc": Kc, "lambdas": np.linalg.eigvalsh(L)}
+        return {"A1": A1, "B1": B1, "gains": [Ks + lam * Kc for lam in np.linalg.eigvalsh(L)]}
 
     def spectral_radius(self, dt):
         """Spectral radius of the sampled closed loop ``A_d + B_d K`` (mode
@@ -111,8 +112,7 @@ class SampledLinearization:
             Ad, Bd = self.discrete(dt)
             return float(np.abs(np.linalg.eigvals(Ad + Bd @ self.K)).max())
         Ad, Bd = _c2d(m["A1"], m["B1"], dt)
-        return max(float(np.abs(np.linalg.eigvals(Ad + Bd @ (m["Ks"] + lam * m["Kc"]))).max())
-                   for lam in m["lambdas"])
+        return max(float(np.abs(np.linalg.eigvals(Ad + Bd @ K)).max()) for K in m["gains"])
 
     @functools.cached_property
     def continuous_eigenvalues(self):
@@ -120,8 +120,7 @@ class SampledLinearization:
         m = self.modes
         if m is None:
             return np.linalg.eigvals(self.A + self.B @ self.K)
-        return np.concatenate([np.linalg.eigvals(m["A1"] + m["B1"] @ (m["Ks"] + lam * m["Kc"]))
-                               for lam in m["lambdas"]])
+        return np.concatenate([np.linalg.eigvals(m["A1"] + m["B1"] @ K) for K in m["gains"]])
 
     def largest_stable_dt(self, lo=1e-7, hi=1.0, rtol=1e-4):
         """Largest ``dt`` with spectral radius < 1, by a log scan then bisection.
