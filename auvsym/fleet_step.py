@@ -43,9 +43,7 @@ __all__ = ["FleetStep", "MappedFleetStep", "SANITY", "PAIRWISE_MAX", "block_leng
 SANITY = {"e1": 1e4, "nu": 1e3}
 #: Most steps of a block (`FleetStep.block_runner`): its noise input is nw x length.
 BLOCK_MAX = 1000
-#: Unrolled step calls per level of a block's ``mapaccum`` tower (CasADi's
-#: "base"; its default 10 nests four levels for 2 000 steps, each copying
-#: every step's state again).
+#: Unrolled calls per level of a chunk's tower of calls (`_chain`).
 BLOCK_BASE = 100
 
 
@@ -299,12 +297,11 @@ class FleetStep:
         W = ca.reshape(wb, self.nw, length)
         z_end, rec = step(z, W[:, 0])
         if length > 1:
-            inner = state.mapaccum("fleet_block_steps", length - 1, {"base": BLOCK_BASE})
-            z_end = inner(z_end, W[:, 1:])[:, -1]
+            z_end = _outputs(_chain(state, length - 1, "fleet_block_steps")(z_end, W[:, 1:]))[0]
         block = ca.Function("fleet_block", [z, wb], [z_end, rec])
         Z, Wc = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw, blocks * length)
-        zs, recs = block.mapaccum("fleet_blocks", blocks)(Z, ca.reshape(Wc, self.nw * length, blocks))
-        f = ca.Function(f"fleet_chunk_{blocks}x{length}", [Z, Wc], [zs[:, -1], recs])
+        z_end, recs = _chain(block, blocks, "fleet_blocks")(Z, ca.reshape(Wc, self.nw * length, blocks))
+        f = ca.Function(f"fleet_chunk_{blocks}x{length}", [Z, Wc], [z_end, recs])
         if self.jit == "chunk" and compiled:
             return compile_function(f, self._jit_dir(), self.libraries)
         return f
@@ -537,6 +534,44 @@ def _sparse(matrix):
     cols, rows = np.nonzero(matrix.T)  # column-major, the order of a DM's nonzeros
     return ca.DM(ca.Sparsity.triplet(matrix.shape[0], matrix.shape[1], rows.tolist(), cols.tolist()),
                  matrix[rows, cols])
+
+
+def _chain(f, count, name, base=BLOCK_BASE):
+    """`count` calls of ``f: (z, w) -> (z, outputs...)`` in sequence, as
+    ``(z, W) -> (z after them, outputs side by side)``, W's columns one call's
+    w each.
+
+    Like ``f.mapaccum(count, {"base": base})``, the calls are unrolled `base`
+    to a level (level k calls level k - 1 `base` times), so the code grows
+    with ``log(count)``; unlike it, the intermediate states are not stacked
+    into an output (only the last one is kept, so the generated code reuses
+    two state buffers instead of copying each state once more per level) and
+    no level beyond the one needed is built (mapaccum builds one more: a
+    second of construction for a 1000-agent state).
+    """
+    levels = [f]
+    while base ** len(levels) <= count:
+        levels.append(_flat(f"{name}_{base}e{len(levels)}", [levels[-1]] * base))
+    calls, rest = [], count
+    for k in reversed(range(len(levels))):
+        d, rest = divmod(rest, base ** k)
+        calls += [levels[k]] * d
+    return _flat(name, calls)
+
+
+def _flat(name, calls):
+    """The calls of `_chain`, one after the other in one Function. Each
+    call's w is a symbol of its own, the input their concatenation, so the
+    calls read the input in place."""
+    f = calls[0]
+    z = zk = ca.MX.sym("z", f.sparsity_in(0))
+    ws, outs = [], [[] for _ in range(f.n_out() - 1)]
+    for g in calls:
+        ws.append(ca.MX.sym(f"w{len(ws)}", g.sparsity_in(1)))
+        zk, *rest = _outputs(g(zk, ws[-1]))
+        for out, value in zip(outs, rest):
+            out.append(value)
+    return ca.Function(name, [z, ca.horzcat(*ws)], [zk, *(ca.horzcat(*o) for o in outs)])
 
 
 def _first_flag(bad, k, flag):
