@@ -21,14 +21,14 @@ from pathlib import Path
 
 import casadi as ca
 
-from .errors import AuvsymError
 from .files import output_dir
 from .scenario import Scenario, load_scenario
 from .simulation import DivergenceError, plan
 from .simulation import simulate as _simulate
 from .simulation_files import invalidate, write_outputs
+from .user_controller import UserController, load_controller
 
-__all__ = ["CompiledControllers", "CodegenResult", "ReportResult", "load", "default_out",
+__all__ = ["CompiledControllers", "CodegenResult", "ReportResult", "load", "default_out", "user_controller",
            "compile_controllers", "simulate", "verify", "codegen", "report", "sweep", "SIGMAS", "DELTAS"]
 
 #: Sweep points of the report (sigma of eq. (7), delta of eq. (9)).
@@ -74,6 +74,14 @@ def load(scenario):
     return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
+def user_controller(controller):
+    """A `UserController` from one, or from a controller file's path
+    (`auvsym.user_controller.load_controller`); None stays None."""
+    if controller is None or isinstance(controller, UserController):
+        return controller
+    return load_controller(controller)
+
+
 def default_out(scenario, kind=None):
     """``auvsym-out/<name>[/<kind>]``: the default output directory (a
     scenario name is never a path: it matches the name grammar)."""
@@ -92,13 +100,15 @@ def _scratch_dir():
     return Path(_SCRATCH[0])
 
 
-def compile_controllers(scenario, build_dir=None):
-    """Generate, compile and load the controller of each distinct vehicle.
+def compile_controllers(scenario, build_dir=None, controller=None):
+    """Generate, compile and load the controller of each distinct vehicle,
+    or a user's `controller` (one library for every agent).
 
     One library per vehicle, identified by its content
     (`auvsym.vehicle.Vehicle.digest`), never by its name: the directory and
     the C symbol are named by the digest, since ``dlopen`` caches libraries
-    by path and a linker binds one symbol name to one library. The libraries
+    by path and a linker binds one symbol name to one library. A user's
+    controller is named by its file's SHA-256 the same way. The libraries
     are loaded from the compile cache (`auvsym.toolchain.cached_library`), so
     a second run, in any process, compiles nothing.
 
@@ -107,6 +117,8 @@ def compile_controllers(scenario, build_dir=None):
     build_dir : str or pathlib.Path, optional
         Where the code and a copy of each library go (default: a private
         directory of this process).
+    controller : UserController or path, optional
+        A user's controller file (`user_controller`).
 
     Returns
     -------
@@ -114,14 +126,21 @@ def compile_controllers(scenario, build_dir=None):
     """
     from .codegen import compile_shared, generate
     scenario = load(scenario)
+    controller = user_controller(controller)
     build = Path(build_dir) if build_dir is not None else _scratch_dir() / "controllers"
     functions, per_agent, libraries = [None] * scenario.n, [None] * scenario.n, []
-    for digest, (_, agents) in scenario.vehicles.items():
-        out = build / digest[:24]
+    if controller is not None:
+        groups = [(f"user-{controller.sha256[:24]}", f"auvsym_user_{controller.sha256[:12]}",
+                   list(range(scenario.n)))]
+    else:
+        groups = [(digest[:24], f"auvsym_controller_{digest[:12]}", agents)
+                  for digest, (_, agents) in scenario.vehicles.items()]
+    for name, prefix, agents in groups:
+        out = build / name
         with output_dir(out, "controller directory"):
             # one C symbol per vehicle: a chunk compiled against several libraries
             # would otherwise bind every agent to the first library's controller
-            gen = generate(scenario, agent=agents[0], out_dir=out, prefix=f"auvsym_controller_{digest[:12]}")
+            gen = generate(scenario, agent=agents[0], out_dir=out, prefix=prefix, controller=controller)
             so = str(compile_shared(gen, cached=True))  # a stable path: chunks linked to it are cached too
         f = ca.external(gen.prefix, so)
         libraries.append(so)
@@ -139,13 +158,15 @@ def simulate(scenario, out=None, controller="c", duration=None, dt=None, integra
     out : str or pathlib.Path, optional
         Write ``trajectory.npz``, ``trajectory.csv`` and ``summary.json`` there
         (holding its lock); by default nothing is written.
-    controller : {"c", "casadi"}
-        The generated C compiled and loaded with ``casadi.external``, or the
-        CasADi Function; the trajectories are bit for bit the same.
+    controller : {"c", "casadi"}, UserController or path
+        The paper's law as generated C, compiled and loaded with
+        ``casadi.external``, or as the CasADi Function (the trajectories are
+        bit for bit the same); or a user's controller file, run as its
+        generated C (``summary.controller_file`` names it).
     duration, dt, integrator, save_every, jit :
         See `auvsym.simulation.simulate`.
     compiled : CompiledControllers, optional
-        Controllers compiled before (``controller="c"`` only).
+        Controllers compiled before (C only).
     progress, notify : callable, optional
         ``progress(fraction, t, wall)`` after each chunk, ``notify(text)`` at
         each stage.
@@ -160,43 +181,59 @@ def simulate(scenario, out=None, controller="c", duration=None, dt=None, integra
         With the partial result (also written to `out`).
     """
     scenario = load(scenario)
-    if controller not in ("c", "casadi"):
-        raise AuvsymError(f"controller {controller!r}: must be 'c' or 'casadi'")
+    user = None
+    if isinstance(controller, UserController) or controller not in ("c", "casadi"):
+        user, controller = user_controller(controller), "c"
     plan(scenario, duration, dt, save_every, jit, compiled=controller == "c")  # refuse before any work
     run = dict(controller_label=controller, duration=duration, dt=dt, integrator=integrator,
                save_every=save_every, jit=jit, progress=progress, notify=notify)
     if out is None:
-        return _simulate(scenario, **run, **_controllers(scenario, controller, compiled, None, notify))
+        return _labelled(_simulate(scenario, **run, **_controllers(scenario, controller, compiled, None, notify,
+                                                                   user)), user)
     with output_dir(out) as out:
         invalidate(out)  # a complete result is marked by a new summary
-        ctl = _controllers(scenario, controller, compiled, out / "controller", notify)
+        ctl = _controllers(scenario, controller, compiled, out / "controller", notify, user)
         try:
-            result = _simulate(scenario, **run, **ctl)
+            result = _labelled(_simulate(scenario, **run, **ctl), user)
         except DivergenceError as exc:
-            write_outputs(exc.result, out)
+            write_outputs(_labelled(exc.result, user), out)
             raise
         write_outputs(result, out)
         return result
 
 
-def _controllers(scenario, controller, compiled, build_dir, notify):
+def _labelled(result, user):
+    """`result` with the user's controller file named in its summary."""
+    if user is None:
+        return result
+    return dataclasses.replace(result, summary=dataclasses.replace(result.summary, controller_file=user.to_json()))
+
+
+def _controllers(scenario, controller, compiled, build_dir, notify, user=None):
     if controller != "c":
         return {"controllers": None, "libraries": None}
     if compiled is None:
         if notify:
-            notify("compiling the controllers")
-        compiled = compile_controllers(scenario, build_dir)
+            notify("compiling the controllers" if user is None else f"compiling the controller ({user.label})")
+        compiled = compile_controllers(scenario, build_dir, user)
     return {"controllers": list(compiled.functions), "libraries": list(compiled.libraries)}
 
 
-def verify(scenario, samples=10_000, seed=0, progress=None):
-    """The claims ledger of `scenario` (`auvsym.verification.verify`)."""
+def verify(scenario, samples=10_000, seed=0, progress=None, controller=None, falsify=None):
+    """The claims ledger of `scenario` (`auvsym.verification.verify`), for
+    the paper's controller or a user's (`controller`: a UserController or a
+    controller file's path); `falsify` optimizer starts per attacked check
+    (default `auvsym.budget.FALSIFY_STARTS`, 0: sampling only)."""
+    from .budget import FALSIFY_STARTS
     from .verification import verify as _verify
-    return _verify(load(scenario), samples=samples, seed=seed, progress=progress)
+    return _verify(load(scenario), samples=samples, seed=seed, progress=progress,
+                   controller=user_controller(controller), falsify=FALSIFY_STARTS if falsify is None else falsify)
 
 
-def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=False):
-    """Write the controller of agent `agent` (0-based) as embedded C.
+def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=False, controller=None):
+    """Write the controller of agent `agent` (0-based) as embedded C: the
+    paper's law, or a user's `controller` (a UserController or a controller
+    file's path).
 
     Parameters
     ----------
@@ -211,13 +248,15 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
     """
     from .codegen import compile_shared, generate
     scenario = load(scenario)
+    controller = user_controller(controller)
     out = Path(out) if out is not None else default_out(scenario, "codegen")
     with output_dir(out):  # held from generating to compiling
-        gen = generate(scenario, agent=agent, out_dir=out, prefix=prefix)
+        gen = generate(scenario, agent=agent, out_dir=out, prefix=prefix, controller=controller)
         return CodegenResult(gen, compile_shared(gen) if compile else None)
 
 
-def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, progress=None, notify=None):
+def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, progress=None, notify=None,
+           falsify=None):
     """The report: the ledger, the simulation with the C in the loop, the
     bounds and the sigma and delta sweeps, as ``index.html``.
 
@@ -226,6 +265,8 @@ def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, prog
     out : str or pathlib.Path, optional
         Default `default_out(scenario)`; an existing directory must be a
         report directory (or hold only ``simulation``/``codegen``).
+    samples, seed, falsify :
+        The ledger's budget, as for `verify`.
     progress, notify : callable, optional
         As for `simulate`; `notify` also gets each stage of the report.
 
@@ -247,7 +288,7 @@ def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, prog
                           f"(no {MARKER}); refusing to overwrite it")
     with output_dir(out):
         prepare_out_dir(out)
-        return _report(scenario, out, samples, seed, sweep_duration, progress, notify or (lambda _: None))
+        return _report(scenario, out, samples, seed, sweep_duration, progress, notify or (lambda _: None), falsify)
 
 
 def sweep(scenario, sets=(), monte_carlo=0, seed=0, duration=None, scheduler="local", workers=None, out=None,
@@ -275,11 +316,11 @@ def sweep(scenario, sets=(), monte_carlo=0, seed=0, duration=None, scheduler="lo
     return run_sweep(definition, out, scheduler, workers, progress, notify)
 
 
-def _report(scenario, out, samples, seed, sweep_duration, progress, say):
+def _report(scenario, out, samples, seed, sweep_duration, progress, say, falsify=None):
     from .reports import build_report
     from .sweep import report_sweeps
     start = time.perf_counter()
-    ledger = verify(scenario, samples=samples, seed=seed, progress=say)
+    ledger = verify(scenario, samples=samples, seed=seed, progress=say, falsify=falsify)
     say("compiling the controllers")
     compiled = compile_controllers(scenario, out / "simulation" / "controller")
     sim = simulate(scenario, out / "simulation", compiled=compiled, progress=progress, notify=say)

@@ -1,8 +1,8 @@
 """Command-line interface ``auvsym`` (SPEC section 12).
 
 It parses the arguments, calls the application layer (`auvsym.app`), prints
-and maps errors to exit codes (`EXIT_CODES`): 0 done; 1 done but inadmissible
-or a corrected claim fails; 2 bad input or usage (one message on stderr, no
+and maps errors to exit codes (`EXIT_CODES`): 0 done; 1 done but not
+admissible; 2 bad input or usage (one message on stderr, no
 traceback); 3 runtime failure; 128 + the signal on SIGINT / SIGTERM.
 """
 
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import app
+from .budget import FALSIFY_STARTS
 from .errors import AuvsymError, AuvsymRuntimeError
 from .files import json_text
 from .integrators import INTEGRATORS
@@ -29,8 +30,9 @@ EXIT_SIGNAL = 128
 MAX_SAMPLES = 10 ** 8
 
 EXIT_CODES = """exit codes:
-  0    done (verify, report: the scenario is admissible and no corrected claim fails)
-  1    done, but not admissible or a corrected claim of the paper fails
+  0    done (verify, report: admissible: eq. (28) with lambda_2, delta uniqueness, sampled-data
+       stability at dt, P1 and P3, and eq. (54) under sampling and falsification)
+  1    done, but not admissible (the paper's other findings are shown, not counted)
   2    bad input or usage: one line on stderr naming the file, key and value
        (also: an output directory in use by another run, a run too large to fit in memory)
   3    runtime failure (no C compiler, integrator failure, divergence, disk full):
@@ -70,35 +72,9 @@ def build_parser():
     p = sub.add_parser("show", help="print the resolved scenario (every default filled in)")
     _scenario_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of TOML")
-    p = sub.add_parser("verify", help="check the paper's claims on the scenario (the claims ledger)")
-    _scenario_arg(p)
-    p.add_argument("--samples", type=_samples, default=10_000,
-                   help=f"samples per sampled check, 1..{MAX_SAMPLES} (default 10000)")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed (default 0)")
-    p.add_argument("--json", action="store_true", help="print the ledger as one JSON object")
-
-    p = sub.add_parser("codegen", help="write the controller of one agent as embedded C")
-    _scenario_arg(p)
-    p.add_argument("--agent", type=_positive_int, default=1, help="agent number, 1-based (default 1)")
-    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/codegen/)")
-    p.add_argument("--compile", action="store_true",
-                   help="also build <prefix>.so with the system C compiler and load it with casadi.external")
-    p.add_argument("--prefix", default="auvsym_controller", help="C symbol and file prefix")
-    p.add_argument("--json", action="store_true", help="print the manifest as JSON")
-
-    p = sub.add_parser("simulate", help="simulate the fleet in closed loop (generated C in the loop)")
-    _scenario_arg(p)
-    p.add_argument("--duration", type=_positive_float, help="horizon in s (default: the scenario's)")
-    p.add_argument("--dt", type=_positive_float, help="control period in s (default: the scenario's)")
-    p.add_argument("--integrator", choices=INTEGRATORS,
-                   help="CasADi integrator plugin (default: the scenario's)")
-    p.add_argument("--controller", choices=["c", "casadi"], default="c",
-                   help="c: the generated C, compiled and loaded with casadi.external (default); "
-                        "casadi: the CasADi Function")
-    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/simulation/)")
-    p.add_argument("--save-every", type=_positive_int, help="keep every k-th step (default: ~100 Hz)")
-    p.add_argument("--no-jit", action="store_true", help="do not compile the step (slower, same result)")
-    p.add_argument("--json", action="store_true", help="print summary.json")
+    _add_verify(sub)
+    _add_codegen(sub)
+    _add_simulate(sub)
 
     p = sub.add_parser("report", help="the paper's claims next to verification and simulation (HTML)")
     _scenario_arg(p)
@@ -106,11 +82,55 @@ def build_parser():
     p.add_argument("--samples", type=_samples, default=10_000,
                    help=f"samples per sampled check, 1..{MAX_SAMPLES} (default 10000)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler seed")
+    _falsify_arg(p)
     p.add_argument("--sweep-duration", type=_positive_float, default=20.0,
                    help="horizon of each sweep simulation in s (default 20)")
 
     _add_sweep(sub)
     return parser
+
+
+def _add_verify(sub):
+    """The ``verify`` command's arguments."""
+    p = sub.add_parser("verify", help="check the paper's claims on the scenario (the claims ledger)")
+    _scenario_arg(p)
+    p.add_argument("--samples", type=_samples, default=10_000,
+                   help=f"samples per sampled check, 1..{MAX_SAMPLES} (default 10000)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler and optimizer seed (default 0)")
+    _falsify_arg(p)
+    _controller_file_arg(p, "judge this controller instead of the paper's law")
+    p.add_argument("--json", action="store_true", help="print the ledger as one JSON object")
+
+
+def _add_codegen(sub):
+    """The ``codegen`` command's arguments."""
+    p = sub.add_parser("codegen", help="write the controller of one agent as embedded C")
+    _scenario_arg(p)
+    p.add_argument("--agent", type=_positive_int, default=1, help="agent number, 1-based (default 1)")
+    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/codegen/)")
+    p.add_argument("--compile", action="store_true",
+                   help="also build <prefix>.so with the system C compiler and load it with casadi.external")
+    p.add_argument("--prefix", default="auvsym_controller", help="C symbol and file prefix")
+    _controller_file_arg(p, "export this controller instead of the paper's law")
+    p.add_argument("--json", action="store_true", help="print the manifest as JSON")
+
+
+def _add_simulate(sub):
+    """The ``simulate`` command's arguments."""
+    p = sub.add_parser("simulate", help="simulate the fleet in closed loop (generated C in the loop)")
+    _scenario_arg(p)
+    p.add_argument("--duration", type=_positive_float, help="horizon in s (default: the scenario's)")
+    p.add_argument("--dt", type=_positive_float, help="control period in s (default: the scenario's)")
+    p.add_argument("--integrator", choices=INTEGRATORS,
+                   help="CasADi integrator plugin (default: the scenario's)")
+    p.add_argument("--controller", default="c", metavar="c|casadi|FILE",
+                   help="c: the paper's law as generated C, compiled and loaded with casadi.external (default); "
+                        "casadi: the paper's law as the CasADi Function; FILE: a user's controller (a CasADi "
+                        "Function saved with Function.save, SPEC section 6's interface), run as its generated C")
+    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/simulation/)")
+    p.add_argument("--save-every", type=_positive_int, help="keep every k-th step (default: ~100 Hz)")
+    p.add_argument("--no-jit", action="store_true", help="do not compile the step (slower, same result)")
+    p.add_argument("--json", action="store_true", help="print summary.json")
 
 
 def _add_sweep(sub):
@@ -129,6 +149,18 @@ def _add_sweep(sub):
     p.add_argument("--workers", type=_positive_int, help="worker processes of the local cluster (default: one per core)")
     p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/sweep/)")
     p.add_argument("--json", action="store_true", help="print sweep.json")
+
+
+def _falsify_arg(p):
+    p.add_argument("--falsify", type=_int_in(0, 10_000, "an integer from 0 to 10000"), default=FALSIFY_STARTS,
+                   metavar="N", help=f"IPOPT starts per attacked inequality after sampling (default "
+                                     f"{FALSIFY_STARTS}; 0: sampling only)")
+
+
+def _controller_file_arg(p, what):
+    p.add_argument("--controller", metavar="FILE", help=f"{what}: a CasADi Function saved with Function.save, "
+                                                        f"with the interface of SPEC section 6 (trusted input: "
+                                                        f"CasADi deserialises it)")
 
 
 def _positive_float(text):
@@ -183,7 +215,8 @@ def cmd_show(args):
 
 
 def cmd_verify(args):
-    ledger = app.verify(args.scenario, samples=args.samples, seed=args.seed, progress=_progress)
+    ledger = app.verify(args.scenario, samples=args.samples, seed=args.seed, progress=_progress,
+                        controller=args.controller, falsify=args.falsify)
     if args.json:
         print(json_text(ledger.to_json(), indent=1), end="")
     else:
@@ -193,13 +226,15 @@ def cmd_verify(args):
 
 def cmd_codegen(args):
     scenario = app.load(args.scenario)
-    res = app.codegen(scenario, agent=args.agent - 1, out=args.out, prefix=args.prefix, compile=args.compile)
+    res = app.codegen(scenario, agent=args.agent - 1, out=args.out, prefix=args.prefix, compile=args.compile,
+                      controller=args.controller)
     gen = res.generated
     if args.json:
         print(json_text(gen.manifest, sort_keys=True), end="")
         return EXIT_OK
     m = gen.manifest
-    print(f"controller of agent {args.agent} ({m['vehicle']['name']}) of scenario {scenario.name}: "
+    which = "the paper's controller" if args.controller is None else f"the controller of {args.controller}"
+    print(f"{which} for agent {args.agent} ({m['vehicle']['name']}) of scenario {scenario.name}: "
           f"{m['instructions']} operations, CasADi {m['casadi_version']}")
     for path in gen.files.values():
         print(f"  {path}")
@@ -274,10 +309,14 @@ def _sweep_progress(done, total, failures, eta):
 
 def cmd_report(args):
     res = app.report(args.scenario, out=args.out, samples=args.samples, seed=args.seed,
-                     sweep_duration=args.sweep_duration, progress=_Progress("simulating"), notify=_progress)
+                     sweep_duration=args.sweep_duration, progress=_Progress("simulating"), notify=_progress,
+                     falsify=args.falsify)
     led = res.ledger
-    print(f"report written to {res.index} ({res.wall_time_s:.0f} s); verdicts: {len(led.failed)} corrected "
-          f"claim(s) fail ({', '.join(c.id for c in led.failed) or 'none'}), admissible: {led.admissible}")
+    blocking = [c.id for c in led.blocking]
+    findings = [c.id for c in led.failed if c.id not in blocking]
+    print(f"report written to {res.index} ({res.wall_time_s:.0f} s); "
+          f"{'not admissible: ' + ', '.join(blocking) if blocking else 'admissible'}; "
+          f"failing findings: {', '.join(findings) or 'none'}")
     return res.exit_code
 
 

@@ -19,7 +19,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from .control_law import controller_function
+from .control_law import controller_function, virtual_control
 from .kinematics import J, rotation
 from .quantizers import log_quantize
 
@@ -46,9 +46,12 @@ class FleetClosedLoop:
     quantize : callable, optional
         ``u -> Q(u)`` on SX (default: the scenario's measurement quantizer,
         or the identity for kind ``"none"``).
+    virtual : callable, optional
+        The paper's virtual control (default
+        `auvsym.control_law.virtual_control`; tests pass broken ones).
     """
 
-    def __init__(self, scenario, controller=None, quantize=None):
+    def __init__(self, scenario, controller=None, quantize=None, virtual=None):
         self.scenario = scenario
         self.n = scenario.n
         self.graph = scenario.graph
@@ -64,6 +67,7 @@ class FleetClosedLoop:
             quantize = ((lambda u: log_quantize(u, m.sigma, m.u0)) if m.kind == "logarithmic"
                         else (lambda u: u))
         self.quantize = quantize
+        self.virtual = virtual or virtual_control
         self.quantized = scenario.measurement.kind == "logarithmic"
         self.gains = ca.DM(scenario.gains_vector())
         self.offsets = [ca.DM(a.offset) for a in scenario.agents]
@@ -185,6 +189,24 @@ class FleetClosedLoop:
             out["alpha"].append(alpha)
         return out
 
+    def paper_alpha(self, x, t, c):
+        """Each agent's virtual control ``alpha_i`` as the paper defines it
+        (`auvsym.control_law.virtual_control`), whatever controller the loop
+        runs: the ``e_v = nu - alpha`` of the proof's Lyapunov functions.
+
+        Parameters
+        ----------
+        c : list of SX (3,)
+            Consensus inputs.
+
+        Returns
+        -------
+        list of SX (6,)
+        """
+        ref, att = self.reference(t)
+        return [self.virtual(eta, ci, ref, att, d, self.gains)[2]
+                for (eta, _), ci, d in zip(self.split(x), c, self.offsets)]
+
     def plant(self, x, force):
         """Right-hand side of eqs. (1) and (3) for the fleet.
 
@@ -206,18 +228,21 @@ class FleetClosedLoop:
         """``x(0)`` from the agents' ``eta0``, ``nu0``, shape (12 n,)."""
         return np.concatenate([np.r_[a.eta0, a.nu0] for a in self.scenario.agents])
 
-    def state_from_errors(self, e1, e2, e_v, t):
+    def state_from_errors(self, e1, e2, e_v, t, c=None):
         """The fleet state with given errors at time ``t`` (for samplers).
 
         ``eta1_i = eta1d + d_i + e1_i``, ``eta2_i = eta2d + e2_i`` and
-        ``nu_i = alpha_i + e_v_i``, where ``alpha_i`` (independent of nu)
-        uses the consensus of those errors.
+        ``nu_i = alpha_i + e_v_i``, where ``alpha_i`` is the paper's
+        (`paper_alpha`, independent of nu) with the consensus of those errors.
 
         Parameters
         ----------
         e1, e2 : SX (3 n,)
         e_v : SX (6 n,)
         t : SX
+        c : SX (3 n,), optional
+            The consensus inputs to use in alpha (default: those of `e1`, the
+            measurement quantizer applied); the falsifier holds them fixed.
 
         Returns
         -------
@@ -227,11 +252,8 @@ class FleetClosedLoop:
         eta = [ca.vertcat(ref[0:3] + self.offsets[i] + e1[3 * i:3 * i + 3], att[0:3] + e2[3 * i:3 * i + 3])
                for i in range(self.n)]
         e1_list = per_agent(e1, 3, self.n)
-        # alpha does not depend on nu: evaluate it with nu = 0
+        # alpha (the paper's, whatever the controller) depends on eta and the consensus only
         x0 = ca.vertcat(*[ca.vertcat(eta[i], ca.SX.zeros(6)) for i in range(self.n)])
-        # consensus rate of the unquantized loop needs e1_dot, which needs nu:
-        # alpha depends on the rate only through alpha_dot, not alpha itself
-        c, _ = self.consensus(e1_list)
-        zero = [ca.SX.zeros(3)] * self.n
-        alpha = self.control(x0, t, c, zero)["alpha"]
+        c = self.consensus(e1_list)[0] if c is None else per_agent(c, 3, self.n)
+        alpha = self.paper_alpha(x0, t, c)
         return ca.vertcat(*[ca.vertcat(eta[i], alpha[i] + e_v[6 * i:6 * i + 6]) for i in range(self.n)])

@@ -29,7 +29,7 @@ from .errors import InadmissibleError
 from .kinematics import J, euler_T, euler_T_inv, rotation
 
 __all__ = ["X_STAR", "DELTA_MAX", "SOLVE_ITERATIONS", "GAINS", "GAIN", "INPUTS", "OUTPUTS",
-           "control_law", "controller_function", "controller_symbols", "operation_count", "solve_tau",
+           "control_law", "virtual_control", "controller_function", "controller_symbols", "operation_count", "solve_tau",
            "check_delta"]
 
 
@@ -207,6 +207,21 @@ def solve_tau(A, e_v, epsilon, delta, iterations=SOLVE_ITERATIONS):
     return st["tau"](A, y, bb)
 
 
+def virtual_control(eta, consensus, ref, att_ref, offset, gains):
+    """The errors and the virtual control of one AUV: ``(e1, e2, alpha)``,
+    eqs. (12), (13), (18)/(23) and (31). Independent of the vehicle and of
+    ``nu``; `control_law` and the verification's Lyapunov functions (whose
+    ``e_v = nu - alpha`` is the paper's, whatever controller is judged) share
+    this one definition."""
+    k_e1, k_e2 = gains[GAIN["k_e1"]], gains[GAIN["k_e2"]]
+    eta2 = eta[3:6]
+    e1 = eta[0:3] - ref[0:3] - offset                                # (12)
+    e2 = eta2 - att_ref[0:3]                                         # (13)
+    alpha_v1 = ca.mtimes(rotation(eta2).T, -k_e1 * e1 - consensus + ref[3:6])  # (18), (23)
+    alpha_v2 = ca.mtimes(euler_T(eta2), -k_e2 * e2 + att_ref[3:6])   # (31)
+    return e1, e2, ca.vertcat(alpha_v1, alpha_v2)
+
+
 def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offset, gains,
                 iterations=SOLVE_ITERATIONS):
     """Symbolic control law of one AUV (SPEC section 6).
@@ -222,17 +237,10 @@ def control_law(vehicle, eta, nu, consensus, consensus_rate, ref, att_ref, offse
         side of eq. (49) before the ``delta`` term); no ``tau`` when
         `iterations` is None.
     """
-    k_e1, k_e2, k_ev, epsilon, delta, tau_min = (gains[GAIN[name]] for name in GAINS)
-    eta1, eta2 = eta[0:3], eta[3:6]
-    eta1d, eta1d_dot = ref[0:3], ref[3:6]
-    eta2d, eta2d_dot = att_ref[0:3], att_ref[3:6]
-    R, T = rotation(eta2), euler_T(eta2)
-
-    e1 = eta1 - eta1d - offset                                       # (12)
-    e2 = eta2 - eta2d                                                # (13)
-    alpha_v1 = ca.mtimes(R.T, -k_e1 * e1 - consensus + eta1d_dot)    # (18), (23)
-    alpha_v2 = ca.mtimes(T, -k_e2 * e2 + eta2d_dot)                  # (31)
-    alpha = ca.vertcat(alpha_v1, alpha_v2)
+    k_ev, epsilon, delta, tau_min = (gains[GAIN[name]] for name in ("k_ev", "epsilon", "delta", "tau_min"))
+    eta2 = eta[3:6]
+    R = rotation(eta2)
+    e1, e2, alpha = virtual_control(eta, consensus, ref, att_ref, offset, gains)
     e_v = nu - alpha                                                 # (14)-(15)
 
     z = ca.vertcat(eta, consensus, ref[0:6], att_ref[0:6])

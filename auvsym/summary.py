@@ -73,13 +73,15 @@ class Summary:
     formation_error_sampling: str = "every step"
     diverged: Divergence | None = None
     files: dict | None = None  #: SHA-256 of the files written with it
+    #: a user's controller file (`auvsym.user_controller.UserController.to_json`), if one ran
+    controller_file: dict | None = None
 
     def to_dict(self):
         """Plain data in the layout of ``summary.json``."""
         d = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if f.name in ("diverged", "files") and value is None:
+            if f.name in ("diverged", "files", "controller_file") and value is None:
                 continue
             if dataclasses.is_dataclass(value):
                 value = dataclasses.asdict(value)

@@ -59,8 +59,11 @@ def validate_prefix(prefix):
     return prefix
 
 
-def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
-    """Write the C controller of agent `agent` (0-based) of `scenario`.
+def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", controller=None):
+    """Write the C controller of agent `agent` (0-based) of `scenario`: the
+    paper's law for that agent's vehicle, or a user's `controller`
+    (`auvsym.user_controller.UserController`, its interface checked when it
+    was loaded) under the C name `prefix`.
 
     Files (``<prefix>`` = `prefix`): ``<prefix>.c``, ``<prefix>.h`` (CasADi),
     ``<prefix>_api.c``, ``<prefix>_api.h``, ``<prefix>_testbench.c``,
@@ -88,12 +91,19 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller"):
             raise CodegenError(f"{what} name {name!r}: {reason}")
     out = Path(out_dir) if out_dir is not None else Path("auvsym-out") / scenario.name / "codegen"
     with output_dir(out):
-        return _generate(scenario, agent, out, prefix, gains)
+        return _generate(scenario, agent, out, prefix, gains, controller)
 
 
-def _generate(scenario, agent, out, prefix, gains):
+def _renamed(f, name):
+    """`f` called from a Function named `name` with SPEC section 6's names:
+    the C symbol is then `name`, whatever `f` was called when saved."""
+    args = [ca.MX.sym(n, size) for n, size, *_ in INPUTS]
+    return ca.Function(name, args, f.call(args), [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
+
+
+def _generate(scenario, agent, out, prefix, gains, controller=None):
     vehicle = scenario.agents[agent].model
-    f = controller_function(vehicle, name=prefix)
+    f = controller_function(vehicle, name=prefix) if controller is None else _renamed(controller.function, prefix)
     operations = operation_count(f)
     texts = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -120,7 +130,7 @@ def _generate(scenario, agent, out, prefix, gains):
                            ("testbench.c", f"{prefix}_testbench.c"), ("Makefile", "Makefile")):
         texts[name] = _fill((_TEMPLATES / template).read_text(), subst)
 
-    manifest = _manifest(scenario, agent, vehicle, f, operations, prefix, texts)
+    manifest = _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller)
     texts["manifest.json"] = json_text(manifest, sort_keys=True)
     files = {}
     for name, text in texts.items():  # manifest.json is last: dicts keep insertion order
@@ -146,7 +156,7 @@ def _stack_doubles(c_text):
     return len(set(re.findall(r"\ba(\d+)\b", c_text)))
 
 
-def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
+def _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller=None):
     def io(table):
         return [{"name": n, "size": s, "unit": u, "meaning": m} for n, s, u, m in table]
     return {
@@ -165,8 +175,12 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts):
         "casadi_version": ca.__version__, "auvsym_version": auvsym.__version__,
         "instructions": operations, "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
                                                           "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w())},
+        # no path: the files are the same wherever the controller file was
+        "controller": {"source": "paper"} if controller is None else {
+            "source": "file", "sha256": controller.sha256, "function": controller.function.name()},
         "tau_solver": {"method": "Halley steps from a clipped asymptotic or cubic guess",
-                       "iterations": SOLVE_ITERATIONS, "relative_residual_max": 1e-12},
+                       "iterations": SOLVE_ITERATIONS, "relative_residual_max": 1e-12}
+        if controller is None else {"method": "the user's controller's own"},
         "compile_flags": {"generated": GENERATED_C_FLAGS, "hand_written": C_FLAGS},
         "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(texts.items())},
     }

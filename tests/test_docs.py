@@ -20,6 +20,10 @@ def test_example_runs(tmp_path, monkeypatch, capsys, doc, k, code):
     monkeypatch.chdir(tmp_path)
     exec(compile(code, f"{doc} block {k}", "exec"), {"__name__": "__example__"})
     assert capsys.readouterr().out.strip()  # it shows its results
-    if doc == "README.md":
+    if "app.report(" in code:
         summary = tmp_path / "out" / "simulation" / "summary.json"
         assert summary.exists() and (tmp_path / "out" / "report" / "index.html").exists()
+    if ".save(" in code:  # a controller file, with the interface `--controller` checks
+        from auvsym.user_controller import load_controller
+        for path in tmp_path.glob("*.casadi"):
+            load_controller(path)
