@@ -14,8 +14,12 @@ import os
 from .errors import AuvsymError
 
 __all__ = ["BudgetError", "Estimate", "estimate_simulation", "estimate_verification",
-           "available_memory", "LONG_RUN_S", "MAX_STEPS"]
+           "available_memory", "LONG_RUN_S", "MAX_STEPS", "FALSIFY_STARTS"]
 
+#: Optimizer starts per attacked inequality of ``verify`` by default
+#: (`auvsym.verification.falsify`): 8 x 4 inequalities cost about 5 s on
+#: `paper`.
+FALSIFY_STARTS = 8
 #: A run estimated to take longer than this is announced on stderr.
 LONG_RUN_S = 60.0
 #: Most control steps of one simulation (about 46 days for 3 agents compiled).

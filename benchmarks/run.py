@@ -22,6 +22,7 @@ from auvsym.toolchain import GENERATED_C_FLAGS, run_compiler
 from auvsym.control_law import controller_function
 from auvsym.scenario import load_scenario
 from auvsym.fleet_step import FleetStep, MappedFleetStep
+from auvsym.budget import FALSIFY_STARTS
 from auvsym.simulation import CHUNK_DOUBLES, _BufferedRunner, simulate
 
 from . import baseline as bl
@@ -243,15 +244,25 @@ def verification_figures(quick):
     figs = {"verify_V3dot_samples_per_s_auvsym": _stats([1 / x for x in t["auvsym"]]),
             "verify_V3dot_samples_per_s_numpy": _stats([1 / x for x in t["numpy"]]),
             "verify_V3dot_ratio": statistics.median(t["numpy"]) / statistics.median(t["auvsym"])}
-    t0 = time.perf_counter()
     from auvsym.verification import verify
-    verify(sc, samples=10_000, seed=0)
-    figs["verify_paper_10k_all_checks_s"] = time.perf_counter() - t0
+    for label, starts in (("sampling_only", 0), ("all_checks", FALSIFY_STARTS)):
+        t0 = time.perf_counter()
+        led = verify(sc, samples=10_000, seed=0, falsify=starts)
+        figs[f"verify_paper_10k_{label}_s"] = time.perf_counter() - t0
+    figs["verify_paper_falsify_s"] = sum(c.falsification["seconds"] for c in led.checks if c.falsification)
+    # the default `auvsym verify paper` (sampling and falsification) as a user runs it, in a
+    # fresh process with an empty compile cache (the fleet Lyapunov functions compiled)
+    cache = tempfile.mkdtemp(prefix="auvsym-bench-cache-")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "auvsym", "verify", "paper"], capture_output=True, text=True,
+                   env={**os.environ, "AUVSYM_CACHE": cache})
+    figs["verify_paper_cli_default_cold_s"] = time.perf_counter() - t0
     if not quick:
         ring = scenario_n(100, "ring", Path(tempfile.mkdtemp(prefix="auvsym-bench-")))
-        t0 = time.perf_counter()
-        verify(ring, samples=10_000, seed=0)
-        figs["verify_ring_n100_10k_all_checks_s"] = time.perf_counter() - t0
+        for label, starts in (("sampling_only", 0), ("all_checks", FALSIFY_STARTS)):
+            t0 = time.perf_counter()
+            verify(ring, samples=10_000, seed=0, falsify=starts)
+            figs[f"verify_ring_n100_10k_{label}_s"] = time.perf_counter() - t0
     return figs
 
 

@@ -100,18 +100,34 @@ def render(report, figure_paths):
                  f"{fmt(led['kappa'])} (Theorem 1's statement: {fmt(led['kappa_statement'])}), m_bar = "
                  f"{fmt(led['m_bar'])}, m_low = {fmt(led['m_low'])}. "
                  f"<b>{'Admissible' if led['admissible'] else 'Not admissible'}</b>; exit code "
-                 f"{fmt(led['exit_code'])}; wall time {fmt(led['wall_time_s'])} s.</p>")
+                 f"{fmt(led['exit_code'])}; wall time {fmt(led['wall_time_s'])} s. Controller: "
+                 f"{_e(', '.join(f'{k} = {v}' for k, v in led['controller'].items()))}; "
+                 f"{fmt(led['falsify_starts'])} IPOPT starts per attacked inequality.</p>"
+                 f"<p>Admissibility (the exit code) is decided by {_e(', '.join(led['admissibility_checks']))}"
+                 f"{': blocked by ' + _e(', '.join(led['blocking'])) if led['blocking'] else ''}; every other "
+                 f"check is a finding, shown and not counted. Worst margins: the smallest absolute and the "
+                 f"smallest relative margin over the samples; the optimizer's are its own.</p>")
     rows = []
     for c in led["checks"]:
-        cls = "holds" if c["holds"] else "fails"
+        cls = {"holds": "holds", "fails": "fails"}.get(c["verdict"], "")
         cex = ""
         if c["counterexample"]:
             cex = ("<details><summary>counterexample</summary>"
                    + _e("; ".join(f"{k} = {fmt(v)}" for k, v in c["counterexample"].items())) + "</details>")
-        rows.append([f"<code>{_e(c['id'])}</code>", _e(c["claim"]), f"<span class='{cls}'>{'holds' if c['holds'] else 'FAILS'}</span>",
+        opt = ""
+        if c["falsification"]:
+            f = c["falsification"]
+            opt = (f"<br>optimizer: {fmt(f['starts'])} starts, {fmt(f['rounds'])} rounds, {fmt(f['runs'])} IPOPT runs "
+                   f"({fmt(f['converged'])} converged, {fmt(f['improved'])} improved on their start, "
+                   f"{fmt(f['seconds'])} s): best margin {_e(fmt(f['best_margin']))} (relative "
+                   f"{_e(fmt(f['best_relative']))}), {'a counterexample' if f['violates'] else 'no violation'}"
+                   "<details><summary>the optimizer's point</summary>"
+                   + _e("; ".join(f"{k} = {fmt(v)}" for k, v in f["point"].items())) + "</details>")
+        rows.append([f"<code>{_e(c['id'])}</code>", _e(c["claim"]),
+                     f"<span class='{cls}'>{c['verdict'].upper() if c['verdict'] == 'fails' else c['verdict']}</span>",
                      _e(c["reading"]) + " / " + _e(c["method"]),
                      f"samples {fmt(c['samples'])}, violations {fmt(c['violations'])}, worst margin {_e(fmt(c['worst']))}"
-                     f"<br>{_e(c['detail'])}{cex}"])
+                     f" (relative {_e(fmt(c['worst_relative']))})<br>{_e(c['detail'])}{opt}{cex}"])
     parts.append(_table(["id", "the paper's claim", "verdict", "reading / method", "evidence"], rows))
     if led["bounds"]:
         parts.append("<p>Ultimate bounds: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in _flat(led["bounds"]))) + "</p>")

@@ -206,9 +206,13 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
         figs[fig_id] = {"file": name, "title": title, "caption": draw(paths[name])}
     led = plain(ledger.to_json())
     ss = summary.steady_state
-    verdict = (f"Scenario {scenario.name}: eq. (28) is {'satisfied' if led['admissible'] else 'violated'} "
-               f"(sigma = {led['sigma']:.6g}, sigma_max = {led['sigma_max']:.6g}); "
-               f"{len(led['failed'])} corrected claim(s) fail on samples ({', '.join(led['failed']) or 'none'}). "
+    eq28 = next(c for c in led["checks"] if c["id"] == "eq28")
+    findings = [f for f in led["failed"] if f not in led["blocking"]]
+    verdict = (f"Scenario {scenario.name}: "
+               f"{'admissible' if led['admissible'] else 'not admissible (' + ', '.join(led['blocking']) + ')'}; "
+               f"eq. (28) {'holds' if eq28['holds'] else 'fails'} (sigma = {led['sigma']:.6g}, sigma_max = "
+               f"{led['sigma_max']:.6g}); {len(findings)} other claim(s) fail, shown and not counted "
+               f"({', '.join(findings) or 'none'}). "
                f"In simulation the steady-state errors are {ss.position_error_max:.4g} m and "
                f"{ss.attitude_error_max:.4g} rad against the paper's {PAPER_CLAIMS['position']} m and "
                f"{PAPER_CLAIMS['attitude']} rad (band {BAND} m for convergence times).")

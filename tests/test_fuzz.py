@@ -129,7 +129,8 @@ def _in_tmp(seed, commands):
 
 def run_seed(seed):
     """Worker: the outcome of `seed`: ``[(command, exit code, stderr), ...]``."""
-    return _in_tmp(seed, [["show", "scenario.toml"], ["verify", "scenario.toml", "--samples", "50"]])
+    # sampling only: the optimizer's robustness is tested on its own (test_verification)
+    return _in_tmp(seed, [["show", "scenario.toml"], ["verify", "scenario.toml", "--samples", "50", "--falsify", "0"]])
 
 
 def _outcomes(seeds):

@@ -351,7 +351,9 @@ def test_huge_finite_values_exit_2(tmp_path, capsys, edit, key):
                                   ("offset = [10, 10, 0]", "offset = [1e12, 10, 0]"), ("u0 = 0.01", "u0 = 1e12"),
                                   ("k_e1 = 0.5", "k_e1 = 1e-12"), ("epsilon = 0.05", "epsilon = 1e-12")])
 def test_values_at_the_ends_of_the_supported_range_verify(tmp_path, capsys, edit):
-    assert main(["verify", write(tmp_path / "s.toml", PAPER.replace(*edit)), "--samples", "50"]) in (0, 1)
+    # one optimizer start: IPOPT meets the extreme values too, at a fraction of the default cost
+    assert main(["verify", write(tmp_path / "s.toml", PAPER.replace(*edit)), "--samples", "50",
+                 "--falsify", "1"]) in (0, 1)
     assert "Traceback" not in capsys.readouterr().err
 
 
@@ -441,16 +443,18 @@ def test_signal_during_the_jit_compile_cleans_up(tmp_path, sig, code):
     # as a terminal's Ctrl-C does: the signal goes to the whole process group (the compiler too)
     p = subprocess.Popen([sys.executable, "-m", "auvsym", "simulate", "paper", "--duration", "6", "--out", str(out)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                         env=dict(os.environ, TMPDIR=str(tmp)))
-    err = ""
-    while "building the closed-loop step" not in err:
-        line = p.stderr.readline()
-        assert line, err
-        err += line
-    time.sleep(0.8)  # the compile of the chunk takes about 2 s
+                         # an empty compile cache: the chunk is compiled, not loaded; SIGINT as a
+                         # terminal leaves it (a test runner may hand its children SIGINT ignored)
+                         env=dict(os.environ, TMPDIR=str(tmp), AUVSYM_CACHE=str(tmp_path / "cache")),
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.time() + 60
+    while not list(tmp.rglob("fleet_chunk_*.c")):  # the chunk's C is written: gcc (about 1.3 s) starts now
+        assert time.time() < deadline and p.poll() is None
+        time.sleep(0.01)
+    time.sleep(0.2)
     assert list(tmp.iterdir())  # its temporaries exist
     os.killpg(p.pid, sig)
-    err += p.stderr.read()
+    err = p.stderr.read()
     assert p.wait() == code, err
     assert "Traceback" not in err and "no result was written" in err
     assert list(tmp.iterdir()) == [] and not (out / "summary.json").exists()

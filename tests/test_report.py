@@ -32,14 +32,15 @@ def short_paper(tmp_path_factory):
 @pytest.fixture(scope="module")
 def report_run(short_paper, tmp_path_factory):
     out = tmp_path_factory.mktemp("rep") / "report"
-    code = main(["report", short_paper, "--out", str(out), "--samples", "500", "--sweep-duration", "0.3"])
+    code = main(["report", short_paper, "--out", str(out), "--samples", "500", "--falsify", "2",
+                 "--sweep-duration", "0.3"])
     return code, out
 
 
 def test_report_exit_code_follows_verify_and_writes_everything(report_run, short_paper, capsys):
     code, out = report_run
     # SPEC section 12: report exits as verify does; paper's sigma = 0.8 > sigma_max = 0.5
-    assert code == main(["verify", short_paper, "--samples", "500"]) == 1
+    assert code == main(["verify", short_paper, "--samples", "500", "--falsify", "2"]) == 1
     assert json.loads((out / "report.json").read_text())["verify"]["exit_code"] == 1
     assert (out / "index.html").exists() and (out / "report.json").exists()
     assert (out / "simulation" / "summary.json").exists()
@@ -86,10 +87,13 @@ def test_verdicts_are_the_verify_commands(report_run, short_paper, capsys):
     _, out = report_run
     report = json.loads((out / "report.json").read_text())
     capsys.readouterr()
-    main(["verify", short_paper, "--json", "--samples", "500"])
+    main(["verify", short_paper, "--json", "--samples", "500", "--falsify", "2"])
     direct = json.loads(capsys.readouterr().out)
     for d in (report["verify"], direct):
         d.pop("wall_time_s")
+        for c in d["checks"]:  # timings: the rest must be equal
+            if c["falsification"]:
+                c["falsification"].pop("seconds")
     assert report["verify"] == json.loads(json.dumps(direct))
 
 

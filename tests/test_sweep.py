@@ -200,7 +200,10 @@ def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path):
     out = tmp_path / "sweep"
     argv = [sys.executable, "-m", "auvsym", "sweep", "paper", "--set", "gains.k_ev=600,800,1000,1200",
             "--duration", "0.3", "--workers", "1", "--out", str(out)]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # an empty compile cache: each point compiles (about a second), so the sweep is still running at the signal
+    env = dict(os.environ, AUVSYM_CACHE=str(tmp_path / "cache"))
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while not ((out / "points.jsonl").exists() and rows_of(out)):
         time.sleep(0.1)
@@ -210,7 +213,7 @@ def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path):
     assert proc.returncode == 130
     first = rows_of(out)
     assert 1 <= len(first) < 4
-    res = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=300, env=env)
     assert res.returncode == 0, res.stderr
     rows = rows_of(out)
     assert len(rows) == 4 and len({r["key"] for r in rows}) == 4

@@ -1,15 +1,17 @@
 """Issue 3: the claims ledger -- verdicts on the built-in scenarios, and every
 check shown able to fail on a deliberately broken input."""
 
+import dataclasses
 import json
 
 import casadi as ca
 import numpy as np
 import pytest
 
+from auvsym import app
 from auvsym.cli import main
 from auvsym.closed_loop import FleetClosedLoop
-from auvsym.control_law import controller_function, controller_symbols, INPUTS, OUTPUTS
+from auvsym.control_law import controller_function, controller_symbols, virtual_control, INPUTS, OUTPUTS
 from auvsym.quantizers import hysteresis_step, log_quantize
 from auvsym.scenario import InputQuantizer, MeasurementQuantizer, SimulationSettings, load_scenario
 from auvsym.verification import control_claims, properties, quantizer_claims, theorem1
@@ -77,8 +79,97 @@ def test_admissible_scenario(capsys_module):
     assert d["admissible"] is True and d["sigma"] == 0.4
     assert d["l"] == pytest.approx(-0.3) and d["bounds_applicable"] is True
     assert d["bounds"]["e_cc"] == pytest.approx(np.sqrt(2 * d["kappa"] / d["beta"]))
-    # exit 1 iff a corrected or as-stated claim fails (on this scenario, eq30 does)
-    assert code == (1 if d["failed"] else 0)
+    # findings (eq30 among them) are shown, not counted: exit 0 iff nothing blocks
+    assert code == 0 and d["blocking"] == [] and "eq30" in d["failed"]
+
+
+#: Every verdict of the two built-in scenarios at the default budget and seed
+#: (issue 15). paper-admissible differs from paper in eq28 and eq54 only.
+PINNED = {
+    "P1": "holds", "P2-printed": "fails", "P2": "holds", "P3": "holds", "eq8-printed": "fails",
+    "log-sector": "holds", "lemma1": "holds", "eq45": "holds", "eq28": "fails", "eq28-literal": "fails",
+    "tau-unique": "holds", "tau-residual": "holds", "eq30": "fails", "eq34": "holds", "eq54": "fails",
+    "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
+}
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-admissible"])
+def test_every_headline_verdict_is_pinned(capsys_module, name):
+    code, d = capsys_module(name)
+    expected = dict(PINNED, **({"eq28": "holds", "eq54": "holds"} if name == "paper-admissible" else {}))
+    assert {c["id"]: c["verdict"] for c in d["checks"]} == expected
+    assert d["blocking"] == ([] if name == "paper-admissible" else ["eq28", "eq54"])
+    assert code == (0 if name == "paper-admissible" else 1)
+    assert d["falsify_starts"] == 8 and d["controller"] == {"source": "paper"}
+
+
+def test_the_optimizer_goes_at_least_as_far_as_the_samples(capsys_module):
+    # paper: a violation of eq54 at least as large; paper-admissible: a closest
+    # approach at least as close; both reported with the optimizer's point
+    for name, violates in (("paper", True), ("paper-admissible", False)):
+        eq54 = by_id(capsys_module(name)[1])["eq54"]
+        f = eq54["falsification"]
+        assert f["violates"] is violates and f["best_margin"] <= eq54["worst"], (name, f, eq54["worst"])
+        assert f["runs"] >= f["starts"] == 8 and set(f["point"]) >= {"e1", "e2", "e_v", "t", "margin"}
+        if violates:
+            assert f["best_margin"] < 0 and eq54["counterexample"]["margin"] < 0
+        else:
+            assert 0 < f["best_margin"] and eq54["violations"] == 0
+
+
+def test_absolute_and_relative_worst_margins_come_from_their_own_samples():
+    from auvsym.verification.lyapunov import _verdict
+    lhs = np.array([0.0, 0.0, 0.0])
+    rhs = np.array([5.0, 0.1, 1.0])       # smallest absolute margin: sample 1
+    scale = np.array([1e3, 1.0, 1.0])     # smallest relative margin: sample 0 (5e-3)
+    samples = {"t": np.zeros(3), "e1": np.zeros((3, 3)), "e2": np.zeros((3, 3)), "e_v": np.zeros((3, 6))}
+    r = _verdict("x", "claim", "paper", lhs, rhs, scale, samples, {"x": np.zeros((3, 12))}, lambda b, k: "")
+    assert r.worst == pytest.approx(0.1) and r.worst_relative == pytest.approx(5e-3) and r.holds
+
+
+def test_checks_that_do_not_apply_say_n_a_and_do_not_count(paper):
+    sc = unquantized(paper).with_changes(gains=dataclasses.replace(paper.gains, k_e1=2.0))
+    led = app.verify(sc, samples=300, falsify=0)
+    na = {c.id for c in led.checks if c.verdict == "n/a"}
+    assert na == {"eq8-printed", "log-sector", "lemma1", "remark4"}
+    for cid in na:
+        assert "not applicable" in led[cid].detail and led[cid].to_json()["verdict"] == "n/a"
+    assert "n/a" in led.table()
+    assert not set(na) & {c.id for c in led.failed + led.blocking}
+
+
+def test_a_user_controller_makes_tau_residual_n_a(paper, tmp_path):
+    path = tmp_path / "law.casadi"
+    controller_function(paper.agents[0].model).save(str(path))
+    led = app.verify(paper, samples=300, falsify=0, controller=path)
+    assert led["tau-residual"].verdict == "n/a" and "user" in led["tau-residual"].detail
+    assert led.controller["source"] == "file"
+
+
+def test_remark4_arbitrary_delta_is_false_and_the_check_could_say_so_otherwise(paper):
+    from auvsym.control_law import DELTA_MAX
+    from auvsym.verification.quantizer_claims import _three_roots
+    r = quantizer_claims.check_remark4(paper, [100.0] * 6, "test")
+    assert r.verdict == "fails"
+    cex = r.counterexample
+    roots, A, eps, d = cex["tau_roots"], cex["A"], cex["epsilon"], cex["delta"]
+    assert len(roots) == 3 and d >= DELTA_MAX
+    # each root solves eq. (49) to rounding: three distinct tau for one A
+    assert np.all(np.abs(roots * (1 + d * np.tanh(-roots / eps)) - A) <= 1e-14 * abs(A))
+    assert np.min(np.diff(np.sort(roots))) > 1e-3
+    # below 1/x* the same construction finds one root: the check holds there
+    assert len(_three_roots(0.8, eps, -1.0)[0]) == 1
+
+
+def test_the_exit_code_counts_admissibility_only(paper):
+    led = app.verify("paper-admissible", samples=300, falsify=0)
+    assert led.exit_code == 0
+    broken = lambda cid: dataclasses.replace(led, checks=tuple(  # noqa: E731
+        dataclasses.replace(c, holds=False) if c.id == cid else c for c in led.checks))
+    for cid in ("eq30", "eq34", "node-V", "lemma1", "log-sector", "remark4", "P2", "tau-residual"):
+        assert broken(cid).exit_code == 0, cid  # a finding, shown
+    for cid in ("eq28", "tau-unique", "sampling-period", "P1", "P3", "eq54"):
+        assert broken(cid).exit_code == 1 and [c.id for c in broken(cid).blocking] == [cid]
 
 
 def test_theorem_constants(paper):
@@ -93,9 +184,13 @@ def test_theorem_constants(paper):
 def test_same_seed_same_ledger(capsys):
     outs = []
     for _ in range(2):
-        assert main(["verify", "paper-admissible", "--json", "--samples", "500", "--seed", "7"]) in (0, 1)
+        assert main(["verify", "paper-admissible", "--json", "--samples", "500", "--seed", "7",
+                     "--falsify", "2"]) in (0, 1)
         d = json.loads(capsys.readouterr().out)
         d.pop("wall_time_s")
+        for c in d["checks"]:  # timings: the rest must be equal
+            if c["falsification"]:
+                c["falsification"].pop("seconds")
         outs.append(d)
     assert outs[0] == outs[1]
 
@@ -208,8 +303,11 @@ def test_eq30_holds_without_quantizer_and_fails_with_wrong_l(paper):
 
 
 def test_eq34_fails_for_wrong_sign_of_alpha_v2(paper):
-    edit = lambda s, tau, e_v, a: (tau, s[1] - ca.vertcat(a[0:3], -a[3:6]), ca.vertcat(a[0:3], -a[3:6]))
-    r = lyapunov_checks(paper, theorem1(paper), rng(), N, controller=wrap_controller(edit))[1]
+    # eq. (34) is an identity of the paper's alpha_v2 (31): a wrong one breaks it
+    def virtual(*args):
+        e1, e2, alpha = virtual_control(*args)
+        return e1, e2, ca.vertcat(alpha[0:3], -alpha[3:6])
+    r = lyapunov_checks(paper, theorem1(paper), rng(), N, virtual=virtual)[1]
     assert r.id == "eq34" and not r.holds
 
 
@@ -392,6 +490,50 @@ def test_compiled_fleet_lyapunov_functions_equal_the_virtual_machine_bit_for_bit
     for name, v in zip(_OUT, vm):
         v = np.array(v).T
         assert np.array_equal(compiled[name], v if name == "x" else v[:, 0], equal_nan=True), name
+
+
+def graph_scenario(tmp_path, graph, sigma):
+    """A REMUS fleet on a named graph (ring4, star5, path4, weighted ring4)
+    with measurement sigma and delta = min(sigma, 0.8)."""
+    edges = {"ring4": [[1, 2], [2, 3], [3, 4], [4, 1]], "star5": [[1, 2], [1, 3], [1, 4], [1, 5]],
+             "path4": [[1, 2], [2, 3], [3, 4]], "weighted4": [[1, 2], [2, 3], [3, 4], [4, 1]]}[graph]
+    n = max(max(e) for e in edges)
+    agents = "".join(f"[[agent]]\neta0 = [{5 * k}, {-3 * k}, 2, 0, 0, 0]\noffset = [{4 * k}, 0, 0]\n"
+                     for k in range(n))
+    weights = "weights = [1.0, 2.5, 0.5, 1.5]\n" if graph == "weighted4" else ""
+    path = tmp_path / f"{graph}-{sigma}.toml"
+    path.write_text(f'name = "{graph}"\n{agents}[graph]\nedges = {edges}\n{weights}[gains]\nk_e1 = 2.0\n'
+                    f'k_e2 = 1.0\nk_ev = 1000.0\nepsilon = 0.05\n'
+                    f'[quantizer.measurement]\nkind = "logarithmic"\nsigma = {sigma}\n'
+                    f'[quantizer.input]\nkind = "hysteresis"\ndelta = {min(sigma, 0.8)}\n')
+    return load_scenario(str(path))
+
+
+#: Checks that hold on every scenario (identities, properties of the model and
+#: of the quantizers): any "fails" among them would be a false alarm.
+ALWAYS = ("P1", "P2", "P3", "log-sector", "lemma1", "eq45", "tau-unique", "tau-residual", "eq34", "node-V")
+
+
+GRID = [(g, s) for g in ("ring4", "star5", "path4", "weighted4") for s in (0.05, 0.1, 0.3, 0.6, 0.9)]
+#: the fast suite: every sigma on the star, every graph at the two ends
+FAST_GRID = [(g, s) for g, s in GRID if g == "star5" or s in (0.05, 0.9)]
+
+
+@pytest.mark.parametrize("graph, sigma", [pytest.param(g, s, marks=() if (g, s) in FAST_GRID else pytest.mark.slow)
+                                          for g, s in GRID])
+def test_no_false_alarm_for_any_sigma_on_several_graphs(tmp_path, graph, sigma):
+    led = app.verify(graph_scenario(tmp_path, graph, sigma), samples=400, falsify=0)
+    assert {cid: led[cid].verdict for cid in ALWAYS} == dict.fromkeys(ALWAYS, "holds"), \
+        [(c.id, c.detail) for c in led.failed]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("graph", ["ring4", "star5", "path4", "weighted4"])
+@pytest.mark.parametrize("sigma", [0.05, 0.3, 0.9])
+def test_no_false_alarm_under_falsification(tmp_path, graph, sigma):
+    led = app.verify(graph_scenario(tmp_path, graph, sigma), samples=2000)
+    assert {cid: led[cid].verdict for cid in ALWAYS} == dict.fromkeys(ALWAYS, "holds")
+    assert all(led[cid].falsification["runs"] > 0 for cid in ("eq30", "eq34", "eq54", "node-V"))
 
 
 @pytest.mark.parametrize("sigma", [0.05, 0.1, 0.3, 0.6, 0.9])

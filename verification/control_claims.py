@@ -77,6 +77,15 @@ def check_tau_unique(scenario):
         f"delta x* < 1, x* = {X_STAR:.8f}; delta = {delta:g}")
 
 
+def tau_residual_not_applicable(label):
+    """tau-residual for a user's controller: ``n/a`` (its eq. (49), if any,
+    is inside it; eq54 judges the tau it gives)."""
+    return CheckResult("tau-residual", "the exported tau solves eq. (49) with relative residual <= 1e-12",
+                       "beyond", "sampled", True, 0, 0, float("nan"), None,
+                       f"not applicable: the controller is a user's ({label}); its A of eq. (49) is internal "
+                       f"to it, so the residual cannot be formed. eq54 judges the tau it gives.", applies=False)
+
+
 def check_tau_residual(scenario, rng, samples, iterations=None):
     """The exported tau solves eq. (49) with relative residual <= 1e-12 on samples.
 

@@ -3,6 +3,7 @@
 import dataclasses
 import textwrap
 import time
+import zlib
 
 import casadi as ca
 import numpy as np
@@ -11,6 +12,7 @@ from auvsym.budget import LONG_RUN_S, estimate_verification
 from auvsym.closed_loop import FleetClosedLoop
 
 from . import control_claims, properties, quantizer_claims
+from .falsify import FALSIFY_STARTS
 from .lyapunov import lyapunov_checks
 from .sampling_period import check_sampling_period
 from .theorem import Theorem1, theorem1
@@ -23,9 +25,18 @@ CHECK_IDS = ("P1", "P2-printed", "P2", "P3", "eq8-printed", "log-sector", "lemma
              "node-V", "remark4", "sampling-period")
 
 
+#: The checks that decide admissibility, hence the exit code (SPEC section
+#: 12): eq. (28) with lambda_2, delta uniqueness, sampled-data stability at
+#: dt, P1 and P3 for every vehicle, and Theorem 1's conclusion eq. (54) under
+#: sampling and falsification. The others (the proof's intermediate steps,
+#: the printed slips, the quantizer lemmas, remarks) are findings: shown,
+#: not counted.
+ADMISSIBILITY = ("eq28", "tau-unique", "sampling-period", "P1", "P3", "eq54")
+
+
 @dataclasses.dataclass(frozen=True)
 class Ledger:
-    """All verdicts for one scenario."""
+    """All verdicts for one scenario (and one controller)."""
 
     scenario: object
     theorem: Theorem1
@@ -33,6 +44,8 @@ class Ledger:
     samples: int
     seed: int
     wall_time_s: float
+    controller: dict = dataclasses.field(default_factory=lambda: {"source": "paper"})
+    falsify: int = 0  #: optimizer starts per attacked check
 
     def __getitem__(self, check_id):
         for c in self.checks:
@@ -41,33 +54,41 @@ class Ledger:
         raise KeyError(check_id)
 
     @property
+    def blocking(self):
+        """The failing checks of `ADMISSIBILITY`: what makes the scenario
+        (with this controller) not admissible."""
+        return [c for c in self.checks if c.id in ADMISSIBILITY and c.verdict == "fails"]
+
+    @property
     def admissible(self):
-        """Eq. (28) with lambda_2 holds and eq. (49) has a unique solution."""
-        return self.theorem.admissible and self["tau-unique"].holds
+        """Every check of `ADMISSIBILITY` holds (SPEC section 12)."""
+        return not self.blocking
 
     @property
     def failed(self):
-        """Checks that fail, except literal readings superseded by a corrected check."""
-        return [c for c in self.checks if not c.holds and c.reading != "printed"]
+        """Every check that fails, counted or not (findings included)."""
+        return [c for c in self.checks if c.verdict == "fails"]
 
     @property
     def exit_code(self):
-        """0 admissible with no failed (corrected) claim, else 1 (SPEC section 12)."""
-        return 0 if self.admissible and not self.failed else 1
+        """0 admissible, else 1 (SPEC section 12)."""
+        return 0 if self.admissible else 1
 
     def to_json(self):
         """The JSON object of SPEC section 12."""
         th = self.theorem
         return {
             "scenario": self.scenario.name, "scenario_digest": self.scenario.digest,
+            "controller": self.controller,
             "admissible": bool(self.admissible), "lambda_2": th.lambda_2, "lambda_max": th.lambda_max,
             "sigma": th.sigma, "sigma_max": th.sigma_max, "sigma_max_literal": th.sigma_max_literal,
             "delta": th.delta, "l": th.l, "beta": th.beta, "kappa": th.kappa,
             "kappa_statement": th.kappa_statement, "m_bar": th.m_bar, "m_low": th.m_low,
             "bounds_applicable": th.applicable, "bounds_reason": th.reason, "bounds": th.bounds,
-            "samples": self.samples, "seed": self.seed, "wall_time_s": self.wall_time_s,
-            "failed": [c.id for c in self.failed], "exit_code": self.exit_code,
-            "checks": [c.to_json() for c in self.checks],
+            "samples": self.samples, "seed": self.seed, "falsify_starts": self.falsify,
+            "wall_time_s": self.wall_time_s, "admissibility_checks": list(ADMISSIBILITY),
+            "blocking": [c.id for c in self.blocking], "failed": [c.id for c in self.failed],
+            "exit_code": self.exit_code, "checks": [c.to_json() for c in self.checks],
         }
 
     def table(self, width=100):
@@ -89,23 +110,44 @@ class Ledger:
         else:
             lines.append(f"ultimate bounds (60)-(62): not applicable: {th.reason}")
         lines += ["", f"{'id':<16}{'verdict':<9}{'reading':<11}{'method':<10}{'samples':>9}"
-                      f"{'violations':>12}{'worst':>13}"]
+                      f"{'violations':>11}{'worst':>12}{'worst rel':>12}{'optimizer':>12}"]
         for c in self.checks:
-            verdict = "holds" if c.holds else "FAILS"
-            lines.append(f"{c.id:<16}{verdict:<9}{c.reading:<11}{c.method:<10}{c.samples:>9}"
-                         f"{c.violations:>12}{c.worst:>13.4g}")
-        lines += ["", "evidence:"]
+            mark = "*" if c.id in ADMISSIBILITY else " "
+            opt = "" if c.falsification is None else _g(c.falsification["best_margin"])
+            lines.append(f"{c.id + mark:<16}{c.verdict.upper() if c.verdict == 'fails' else c.verdict:<9}"
+                         f"{c.reading:<11}{c.method:<10}{c.samples:>9}{c.violations:>11}{_g(c.worst):>12}"
+                         f"{_g(c.worst_relative):>12}{opt:>12}")
+        lines += ["* decides admissibility (the exit code); the others are findings, shown and not counted.",
+                  "worst: smallest absolute margin (negative: violated); worst rel: smallest margin / scale; "
+                  "optimizer: the smallest margin multistart IPOPT found", "", "evidence:"]
         for c in self.checks:
-            lines.append(f"  {c.id} ({'holds' if c.holds else 'FAILS'}): {c.claim}")
+            lines.append(f"  {c.id} ({c.verdict}): {c.claim}")
             lines += textwrap.wrap(c.detail, width, initial_indent="      ", subsequent_indent="      ")
-            if c.counterexample and not c.holds:
+            if c.falsification is not None:
+                lines += textwrap.wrap(_describe_falsification(c.falsification), width, initial_indent="      ",
+                                       subsequent_indent="        ")
+            if c.counterexample and c.verdict == "fails":
                 cex = ", ".join(f"{k} = {_short(v)}" for k, v in c.counterexample.items())
                 lines += textwrap.wrap("counterexample: " + cex, width, initial_indent="      ",
                                        subsequent_indent="        ")
-        failed = [c.id for c in self.failed]
-        lines += ["", f"failed (corrected or as-stated claims): {', '.join(failed) if failed else 'none'}; "
-                      f"exit code {self.exit_code}"]
+        blocking, failed = [c.id for c in self.blocking], [c.id for c in self.failed]
+        lines += ["", f"not admissible because of: {', '.join(blocking)}" if blocking else "admissible: every "
+                  f"check of {', '.join(ADMISSIBILITY)} holds",
+                  f"failing findings (not counted): {', '.join(f for f in failed if f not in blocking) or 'none'}; "
+                  f"exit code {self.exit_code}"]
         return "\n".join(lines)
+
+
+def _g(v):
+    return "" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.4g}"
+
+
+def _describe_falsification(f):
+    what = "counterexample" if f["violates"] else "closest approach"
+    point = ", ".join(f"{k} = {_short(np.asarray(v))}" for k, v in f["point"].items())
+    return (f"optimizer: {f['starts']} starts, {f['runs']} IPOPT runs ({f['converged']} converged, "
+            f"{f['seconds']:.1f} s), "
+            f"best margin {f['best_margin']:.4g} (relative {f['best_relative']:.4g}); {what}: {point}")
 
 
 def _short(v):
@@ -116,15 +158,23 @@ def _short(v):
     return str(v)
 
 
-def initial_tau_max(scenario):
+def _rng(seed, stream):
+    """The random stream of one check (or group): seeded by `seed` and the
+    stream's name, so a check's samples do not depend on which other checks
+    ran before it (tau-residual is skipped for a user's controller)."""
+    return np.random.default_rng([seed, zlib.crc32(stream.encode())])
+
+
+def initial_tau_max(scenario, controller=None):
     """``|tau_k|`` per channel of each agent's controller at t = 0, max over agents (6,)."""
-    loop = FleetClosedLoop(scenario)
+    loop = FleetClosedLoop(scenario, controller)
     tau = ca.vertcat(*loop.control(loop.x, loop.t)["tau"])
     f = ca.Function("tau0", [loop.x, loop.t], [tau])
     return np.abs(np.array(f(loop.initial_state, 0.0)).reshape(scenario.n, 6)).max(axis=0)
 
 
-def verify(scenario, samples=10_000, seed=0, tau_max=None, progress=None):
+def verify(scenario, samples=10_000, seed=0, tau_max=None, progress=None, controller=None,
+           falsify=FALSIFY_STARTS):
     """Run every check of the ledger on `scenario`.
 
     Parameters
@@ -132,46 +182,64 @@ def verify(scenario, samples=10_000, seed=0, tau_max=None, progress=None):
     samples : int
         Samples per sampled check (> 0).
     seed : int
-        Seed of every sampler (>= 0); the same seed gives the same ledger.
+        Seed of every sampler and of the optimizer's starts (>= 0); the same
+        seed gives the same ledger.
     tau_max : array-like (6,), optional
         Bound of ``|tau_k|`` for Remark 4 (default: the controllers' output at
         the initial state; a simulation's peak is better).
     progress : callable, optional
         ``progress(check_id)`` before each group of checks (e.g. to stderr).
+    controller : auvsym.user_controller.UserController, optional
+        A user's controller judged in place of the paper's (every agent):
+        the checks that depend on the controller (eq30, eq34, eq54, node-V,
+        sampling-period, remark4's tau bound) use it; tau-residual, a
+        property of the paper's eq. (49) solver, is then ``n/a``.
+    falsify : int
+        Optimizer starts per attacked inequality (`verification.falsify`);
+        0 samples only.
 
     Returns
     -------
     Ledger
     """
     estimate = estimate_verification(scenario.n, samples)  # refuses what cannot fit in memory
+    if controller is not None:
+        controller.require_symbolic()
     start = time.perf_counter()
-    rng = np.random.default_rng(seed)
     say = progress or (lambda _: None)
     if estimate.seconds > LONG_RUN_S:
         say(f"long run ahead: {estimate.describe()}")
     th = theorem1(scenario)
+    per_agent = None if controller is None else [controller.function] * scenario.n
     checks = []
     say("P1-P3")
-    checks += [properties.check_P1(scenario), properties.check_P2_printed(scenario, rng, samples),
-               properties.check_P2(scenario, rng, samples), properties.check_P3(scenario, rng, samples)]
+    checks += [properties.check_P1(scenario), properties.check_P2_printed(scenario, _rng(seed, "P2-printed"), samples),
+               properties.check_P2(scenario, _rng(seed, "P2"), samples),
+               properties.check_P3(scenario, _rng(seed, "P3"), samples)]
     say("quantizers")
-    checks += [quantizer_claims.check_eq8_printed(scenario, rng, samples),
-               quantizer_claims.check_log_sector(scenario, rng, samples),
-               quantizer_claims.check_lemma1(scenario, rng, samples)]
+    checks += [quantizer_claims.check_eq8_printed(scenario, _rng(seed, "eq8-printed"), samples),
+               quantizer_claims.check_log_sector(scenario, _rng(seed, "log-sector"), samples),
+               quantizer_claims.check_lemma1(scenario, _rng(seed, "lemma1"), samples)]
     say("eq45, eq28, tau")
-    checks += [control_claims.check_eq45(rng, samples), control_claims.check_eq28(th),
-               control_claims.check_eq28_literal(th), control_claims.check_tau_unique(scenario),
-               control_claims.check_tau_residual(scenario, rng, samples)]
+    checks += [control_claims.check_eq45(_rng(seed, "eq45"), samples), control_claims.check_eq28(th),
+               control_claims.check_eq28_literal(th), control_claims.check_tau_unique(scenario)]
+    if controller is None:
+        checks.append(control_claims.check_tau_residual(scenario, _rng(seed, "tau-residual"), samples))
+    else:
+        checks.append(control_claims.tau_residual_not_applicable(controller.label))
     say("Lyapunov (eq30, eq34, eq54, node-V)")
-    checks += lyapunov_checks(scenario, th, rng, samples)
+    checks += lyapunov_checks(scenario, th, _rng(seed, "lyapunov"), samples, controller=per_agent,
+                              falsify=falsify, progress=say)
     say("remark4, sampling-period")
     if tau_max is None:
-        tau_max, source = initial_tau_max(scenario), "controller output at t = 0"
+        tau_max, source = initial_tau_max(scenario, per_agent), "controller output at t = 0"
     else:
         source = "given"
     checks += [quantizer_claims.check_remark4(scenario, tau_max, source),
-               check_sampling_period(scenario)]
+               check_sampling_period(scenario, per_agent)]
     order = {cid: k for k, cid in enumerate(CHECK_IDS)}
     checks.sort(key=lambda c: order[c.id])
     return Ledger(scenario=scenario, theorem=th, checks=tuple(checks), samples=samples, seed=seed,
-                  wall_time_s=time.perf_counter() - start)
+                  wall_time_s=time.perf_counter() - start,
+                  controller={"source": "paper"} if controller is None else controller.to_json(),
+                  falsify=falsify)

@@ -18,6 +18,7 @@ rate (the a.e. derivative; V3 jumps where Q switches).
   sigma in (0, 1), i.e. the quantized consensus term is dissipative.
 """
 
+import dataclasses
 import functools
 import tempfile
 
@@ -30,8 +31,9 @@ from auvsym.kinematics import euler_T_inv, rotation
 from auvsym.quantizers import hysteresis_branches
 from auvsym.toolchain import compile_function, compiler_available
 
+from .falsify import ATTACKED, Falsifier
 from .results import CheckResult
-from .samplers import fleet_samples
+from .samplers import BOX_VELOCITY, fleet_samples, log_uniform
 
 __all__ = ["FleetLyapunov", "lyapunov_checks", "LYAPUNOV_RTOL"]
 
@@ -59,29 +61,35 @@ class FleetLyapunov:
     scenario : auvsym.scenario.Scenario
     theorem : verification.theorem.Theorem1
         Supplies ``l``, ``beta``, ``kappa``.
-    controller, quantize :
-        Passed to `FleetClosedLoop` (tests inject broken ones).
+    controller, quantize, virtual :
+        Passed to `FleetClosedLoop`: the controller judged (default the
+        paper's; a user's controller, or broken ones in tests), the
+        measurement quantizer and the paper's virtual control (tests).
     l : float, optional
         Override of ``l`` in eq. (30) (tests).
     """
 
-    def __init__(self, scenario, theorem, controller=None, quantize=None, l=None):
+    def __init__(self, scenario, theorem, controller=None, quantize=None, l=None, virtual=None):
         self.scenario, self.theorem = scenario, theorem
-        self.loop = FleetClosedLoop(scenario, controller, quantize)
+        self.loop = FleetClosedLoop(scenario, controller, quantize, virtual)
         self.l = theorem.l if l is None else l
         self._mapped = {}
 
     @functools.cached_property
-    def function(self):
-        """``ca.Function`` ``(e1, e2, e_v, t) -> (x, V1, V1dot, ...)`` for one sample."""
+    def _parts(self):
+        """The symbolic pieces: the fleet state ``x``, time ``t``, the
+        consensus symbols ``c`` (3n), the applied-force symbol ``q`` (6n), the
+        outputs of `_OUT` as expressions of ``(x, t, c)`` and, for the
+        falsifier, the expressions with ``q`` left free."""
         loop, sc, n = self.loop, self.scenario, self.scenario.n
         x, t = loop.x, loop.t
         c_sym = [ca.SX.sym(f"c{i}", 3) for i in range(n)]
         e1, e2 = loop.errors(x, t)
         c_val, c_rate_true = loop.consensus(e1, loop.e1_dot(x, t))
         c_rate = [ca.SX.zeros(3)] * n if loop.quantized else c_rate_true
-        ctrl = loop.control(x, t, c_sym, c_rate)
-        e_v, tau = ctrl["e_v"], ctrl["tau"]
+        tau = loop.control(x, t, c_sym, c_rate)["tau"]
+        # the proof's e_v = nu - alpha with the paper's alpha, whatever the controller reports
+        e_v = [nu - a for (_, nu), a in zip(loop.split(x), loop.paper_alpha(x, t, c_sym))]
         V = loop.lyapunov(e1, e2, e_v)
         V1, V2, V3, Vn = V["V1"], V["V2"], V["V3"], V["Vn"]
         q = ca.SX.sym("q", 6 * n)
@@ -129,17 +137,40 @@ class FleetLyapunov:
             deadzone = sum(ca.sum1(ca.fabs(r) < m.u0 / (1 + m.sigma)) for r in rel) if rel else ca.SX(0)
         else:
             deadzone = ca.SX(0)
-
         outs = [x, V1, V1dot, rhs30, rhs30_exact, scale30, V2, V2dot, rhs34, scale34, V3, V3dot_lo,
                 V3dot_hi, V3dot_worst, rhs54, scale54, Vn, Vndot, rhsn, scalen, deadzone]
-        inner = ca.Function("lyap_state", [x, t, ca.vertcat(*c_sym)], outs)
-        E1, E2, EV = ca.SX.sym("e1", 3 * n), ca.SX.sym("e2", 3 * n), ca.SX.sym("e_v", 6 * n)
-        ts = ca.SX.sym("t")
+        # with q free: eq54's V3_dot for a given applied force, and its scale
+        scale54_q = (ca.fabs(V3dot_q) + th.beta * V3 + th.kappa + ca.fabs(V1dot) + ca.fabs(V2dot)
+                     + ca.sum1(ca.fabs(grad) * (ca.fabs(tau_all) + ca.fabs(q))))
+        return {"x": x, "t": t, "c": ca.vertcat(*c_sym), "q": q, "outs": dict(zip(_OUT, outs)),
+                "V3dot_q": V3dot_q, "scale54_q": scale54_q, "tau": tau_all}
+
+    @functools.cached_property
+    def function(self):
+        """``ca.Function`` ``(e1, e2, e_v, t) -> (x, V1, V1dot, ...)`` for one sample."""
+        p, loop = self._parts, self.loop
+        inner = ca.Function("lyap_state", [p["x"], p["t"], p["c"]], [p["outs"][k] for k in _OUT])
+        E1, E2, EV, ts = self.error_symbols()
         xs = loop.state_from_errors(E1, E2, EV, ts)
         e1s, _ = loop.errors(xs, ts)
         cs, _ = loop.consensus(e1s)
         res = inner(xs, ts, ca.vertcat(*cs))
         return ca.Function("fleet_lyapunov", [E1, E2, EV, ts], res, ["e1", "e2", "e_v", "t"], list(_OUT))
+
+    def error_symbols(self):
+        """Fresh SX symbols ``(e1 (3n), e2 (3n), e_v (6n), t)``: the sample coordinates."""
+        n = self.scenario.n
+        return ca.SX.sym("e1", 3 * n), ca.SX.sym("e2", 3 * n), ca.SX.sym("e_v", 6 * n), ca.SX.sym("t")
+
+    @functools.cached_property
+    def aim_function(self):
+        """``(e1, e2, t) -> b``: the gradient in ``e_v`` of eq54's V3_dot (worst
+        branch) at ``e_v = 0``, the linear term ``-k_ev |e_v|^2`` competes
+        with (`fleet_samples`' ``aim`` rows)."""
+        E1, E2, EV, ts = self.error_symbols()
+        worst = self.function(E1, E2, EV, ts)[_OUT.index("V3dot_worst")]
+        b = ca.substitute(ca.jacobian(worst, EV).T, EV, ca.DM.zeros(EV.numel()))
+        return ca.Function("aim", [E1, E2, ts], [b])
 
     @functools.cached_property
     def compiled(self):
@@ -173,6 +204,10 @@ class FleetLyapunov:
 
 
 def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail, extra=None):
+    """A sampled inequality ``lhs <= rhs``: violated where ``rhs - lhs <
+    -LYAPUNOV_RTOL * scale``. Reports the smallest absolute margin and the
+    smallest relative one (``margin / scale``); the counterexample is the
+    sample of the smallest relative margin."""
     margin = rhs - lhs
     bad = margin < -LYAPUNOV_RTOL * scale
     rel = margin / np.maximum(scale, 1e-300)
@@ -180,22 +215,47 @@ def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail,
     cex = None
     if bad.any():
         cex = {"t": float(samples["t"][k]), "e1": samples["e1"][k], "e2": samples["e2"][k],
-               "e_v": samples["e_v"][k], "x": values["x"][k], "lhs": float(lhs[k]), "rhs": float(rhs[k])}
+               "e_v": samples["e_v"][k], "x": values["x"][k], "lhs": float(lhs[k]), "rhs": float(rhs[k]),
+               "margin": float(margin[k]), "relative_margin": float(rel[k])}
         if extra:
             cex.update({name: float(arr[k]) for name, arr in extra.items()})
     return CheckResult(check_id, claim, reading, "sampled", not bad.any(), int(lhs.size), int(bad.sum()),
-                       float(margin[k]), cex, detail(bad, k))
+                       float(margin.min()), cex, detail(bad, k), worst_relative=float(rel[k]))
 
 
-def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=None, l=None):
-    """eq30, eq34, eq54 and node-V on `samples` fleet samples.
+def _aim(fl, s, rng):
+    """Set the velocity errors of the ``aim`` samples along ``b``, the
+    gradient of V3_dot in e_v at e_v = 0, at the scale ``|b| / (2 k_ev)``
+    where ``b^T e_v`` beats ``-k_ev |e_v|^2`` (times a log-uniform factor in
+    [1e-3, 10]); each agent's ``|e_v_i|`` stays in the box (5)."""
+    rows = np.flatnonzero(s["aim"])
+    if rows.size == 0:
+        return
+    n = fl.scenario.n
+    b = np.array(fl.aim_function.map(rows.size, "thread", 2)(s["e1"][rows].T, s["e2"][rows].T,
+                                                                s["t"][rows].reshape(1, -1))).T
+    norm = np.linalg.norm(b, axis=1, keepdims=True)
+    ok = (norm[:, 0] > 0) & np.isfinite(norm[:, 0])
+    size = norm / (2 * fl.scenario.gains.k_ev) * log_uniform(rng, 1e-3, 10.0, (rows.size, 1))
+    e_v = np.where(ok[:, None], b / np.where(ok[:, None], norm, 1) * size, s["e_v"][rows])
+    per = e_v.reshape(rows.size, n, 6)
+    big = np.linalg.norm(per, axis=2, keepdims=True)
+    per *= np.minimum(1.0, BOX_VELOCITY / np.maximum(big, 1e-300))
+    s["e_v"][rows] = per.reshape(rows.size, 6 * n)
+
+
+def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=None, l=None, virtual=None,
+                    falsify=0, progress=None):
+    """eq30, eq34, eq54 and node-V on `samples` fleet samples, then each
+    attacked by `falsify` optimizer starts (`verification.falsify`).
 
     Returns
     -------
     list of CheckResult
     """
-    fl = FleetLyapunov(scenario, theorem, controller, quantize, l)
+    fl = FleetLyapunov(scenario, theorem, controller, quantize, l, virtual)
     s = fleet_samples(rng, scenario, samples)
+    _aim(fl, s, rng)
     v = fl.evaluate(s)
     on_manifold = np.all(s["e_v"] == 0, axis=1)
     dz = v["deadzone"] > 0
@@ -229,7 +289,7 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
                 f"<= 0 for any sigma in (0, 1) since u Q(u) >= 0 and Q is odd (sigma = {scenario.sigma:g}); "
                 f"{bad.sum()} violations")
 
-    return [
+    results = [
         _verdict("eq30", "eq. (30): V1_dot <= 2 l V1 + sum_i sum_j Q(e1i - e1j)^T Delta_i, V1 = |e_cc|^2/2 "
                  "(l with lambda_2)", "corrected", v["V1dot"], v["rhs30"], v["scale30"], s, v, d30,
                  {"V1": v["V1"]}),
@@ -242,3 +302,73 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
                  "sum_i e1i^T Delta_i for every sigma in (0, 1)", "beyond", v["Vndot"], v["rhsn"],
                  v["scalen"], s, v, dn, {"V": v["Vn"]}),
     ]
+    if falsify <= 0:
+        return results
+    falsifier = Falsifier(fl)
+    say = progress or (lambda _: None)
+    return [_attacked(r, falsifier, fl, s, v, falsify, say) for r in results]
+
+
+def _attacked(result, falsifier, fl, s, v, starts, say):
+    """`result` with the optimizer's findings added: the verdict fails if the
+    optimizer's best point violates the check (its counterexample then, if
+    it is relatively worse than sampling's); ``worst`` and
+    ``worst_relative`` stay sampling's, the optimizer's are in
+    ``falsification``."""
+    lhs_key, rhs_key, scale_key = ATTACKED[result.id]
+    say(f"falsifying {result.id} ({starts} IPOPT starts)")
+
+    def evaluate(points):
+        w = fl.evaluate(points)
+        margin, scale = w[rhs_key] - w[lhs_key], w[scale_key]
+        return {"margin": margin, "scale": scale, "relative": margin / np.maximum(scale, 1e-300),
+                "bad": margin < -LYAPUNOV_RTOL * scale}
+
+    picks = _starts(s, v, lhs_key, rhs_key, scale_key, starts)
+    found = falsifier.attack(result.id, [(s["e1"][k], s["e2"][k], s["e_v"][k], float(s["t"][k])) for k in picks],
+                             evaluate)
+    holds = result.holds and not found["violates"]
+    cex = result.counterexample
+    if found["violates"] and (cex is None or found["best_relative"] < result.worst_relative):
+        cex = dict(found["point"], source="optimizer")
+    what = ("a counterexample" if found["violates"] else "no violation; closest approach")
+    detail = (f"{result.detail} Optimizer ({found['starts']} IPOPT starts, cells fixed): {what}, margin "
+              f"{found['point']['margin']:.4g} (relative {found['point']['relative_margin']:.3g}); sampling's "
+              f"smallest margins {result.worst:.4g} absolute, {result.worst_relative:.3g} relative.")
+    return dataclasses.replace(result, holds=holds, counterexample=cex, detail=detail, falsification=found)
+
+
+def _starts(s, v, lhs_key, rhs_key, scale_key, count):
+    """Sample indices to start from: half the smallest margins (absolute and
+    relative alternately), half the worst of the structured families
+    (consensus manifold, aimed velocity errors); distinct."""
+    margin = v[rhs_key] - v[lhs_key]
+    rel = margin / np.maximum(v[scale_key], 1e-300)
+    by_rel, by_abs = np.argsort(rel, kind="stable"), np.argsort(margin, kind="stable")
+    structured = np.flatnonzero((s["family"] == "consensus") | s["aim"])
+    by_structured = structured[np.argsort(rel[structured], kind="stable")]
+    picks = []
+    for order in _interleave(by_rel, by_abs, limit=(count + 1) // 2, taken=picks):
+        picks.append(order)
+    for k in by_structured:
+        if len(picks) >= count:
+            break
+        if k not in picks:
+            picks.append(int(k))
+    for k in by_rel:  # too few structured samples: fill with the next smallest margins
+        if len(picks) >= count:
+            break
+        if k not in picks:
+            picks.append(int(k))
+    return picks
+
+
+def _interleave(a, b, limit, taken):
+    out = []
+    for x, y in zip(a, b):
+        for k in (int(x), int(y)):
+            if len(out) < limit and k not in out and k not in taken:
+                out.append(k)
+        if len(out) >= limit:
+            break
+    return out

@@ -41,7 +41,7 @@ def _probe_log(m, rng, samples, quantize):
 
 def _not_applicable(check_id, claim, reading, why):
     return CheckResult(check_id, claim, reading, "sampled", True, 0, 0, float("nan"), None,
-                       f"not applicable: {why}")
+                       f"not applicable: {why}", applies=False)
 
 
 def check_eq8_printed(scenario, rng, samples, quantize=None):
@@ -94,11 +94,11 @@ def check_lemma1(scenario, rng, samples, step=None, sequences=4):
         ``(u, q_prev) -> q`` on SX (default: `hysteresis_step` with the
         scenario's delta and u_min).
     """
-    claim = ("Lemma 1: |q(u) - u| <= delta |u| for |u| >= u_min (10), |q(u) - u| <= u_min "
-             "for |u| <= u_min (11), hysteresis quantizer (9)")
+    claim = ("Lemma 1 (corrected zero band [0, u_min)): |q(u) - u| <= delta |u| for |u| >= u_min (10), "
+             "|q(u) - u| <= u_min for |u| <= u_min (11), hysteresis quantizer (9)")
     inp = scenario.input
     if inp.kind != "hysteresis":
-        return _not_applicable("lemma1", claim, "paper", "no input quantizer")
+        return _not_applicable("lemma1", claim, "corrected", "no input quantizer")
     step = step or (lambda u, q: hysteresis_step(u, q, inp.delta, inp.u_min))
     length = max(1, samples // sequences)
     us = np.stack([hysteresis_probe(rng, inp.delta, inp.u_min, length) for _ in range(sequences)])
@@ -111,7 +111,7 @@ def check_lemma1(scenario, rng, samples, step=None, sequences=4):
     margin = np.where(big, inp.delta * a - mu + _allowance(u, q), inp.u_min - mu)
     k = int(np.argmin(margin))
     return CheckResult(
-        "lemma1", claim, "paper", "sampled", bool(margin.min() >= 0), u.size,
+        "lemma1", claim, "corrected", "sampled", bool(margin.min() >= 0), u.size,
         int((margin < 0).sum()), float(margin[k]),
         None if margin.min() >= 0 else {"u": float(u[k]), "q": float(q[k]), "mu": float(q[k] - u[k])},
         f"{sequences} sequences of {length} steps (walks, band edges incl. |u| = u_min, jumps, sign changes); "
@@ -120,7 +120,17 @@ def check_lemma1(scenario, rng, samples, step=None, sequences=4):
 
 
 def check_remark4(scenario, tau_max, source):
-    """Remark 4: the number of hysteresis levels used for ``|tau_k| <= tau_max`` is finite.
+    """Remark 4: "as long as (28) is satisfied, the parameter selection [of
+    sigma and delta] is arbitrary", and for bounded tau the hysteresis
+    quantizer needs finitely many levels.
+
+    The first part is false for delta: for ``1/x* <= delta < 1`` eq. (49)
+    has three solutions tau for some ``A`` and ``e_v`` (the map ``tau ->
+    tau (1 + delta tanh(e_v tau / eps))`` is not monotone), whatever sigma
+    and eq. (28) say. The check builds such a case at ``delta = 0.9`` (or
+    the scenario's own delta if it is that large) and verifies the three
+    roots; it holds only if no such case exists, which the construction
+    would then fail to find. The second part is counted from `tau_max`.
 
     Parameters
     ----------
@@ -129,15 +139,49 @@ def check_remark4(scenario, tau_max, source):
     source : str
         Where `tau_max` comes from (stated in the detail).
     """
-    claim = "Remark 4: for bounded tau the hysteresis quantizer uses finitely many levels"
+    from auvsym.control_law import DELTA_MAX
+    claim = ("Remark 4: given eq. (28), sigma and delta may be chosen arbitrarily, and for bounded tau the "
+             "hysteresis quantizer uses finitely many levels")
     inp = scenario.input
     if inp.kind != "hysteresis":
         return _not_applicable("remark4", claim, "paper", "no input quantizer")
+    eps = scenario.gains.epsilon
+    delta = inp.delta if inp.delta >= DELTA_MAX else 0.9
+    roots, A = _three_roots(delta, eps, e_v=-1.0)
     tau_max = np.asarray(tau_max, dtype=float)
-    counts = [int(hysteresis_levels(inp.delta, inp.u_min, float(t)).size) for t in tau_max]
-    finite = all(np.isfinite(tau_max))
+    finite = bool(np.isfinite(tau_max).all())
+    counts = [int(hysteresis_levels(inp.delta, inp.u_min, float(t)).size) if np.isfinite(t) else -1
+              for t in tau_max]
+    residual = [float(abs(r * (1 + delta * np.tanh(-r / eps)) - A) / abs(A)) for r in roots]
+    holds = len(roots) < 2 and finite
+    levels = (f"tau_max per channel = {np.array2string(tau_max, precision=3)} ({source}): {counts} positive "
+              f"levels per channel (x2 with sign, plus 0)" if finite else
+              f"tau_max = {np.array2string(tau_max, precision=3)} ({source}) is not finite: no finite level count")
+    arbitrary = (f"'arbitrary' fails for delta in [1/x*, 1) = [{DELTA_MAX:.6f}, 1): at delta = {delta:g}, eps = "
+                 f"{eps:g}, e_v = -1, A = {A:.6g}, eq. (49) has {len(roots)} solutions tau = "
+                 f"{', '.join(f'{r:.6g}' for r in roots)} (relative residuals <= {max(residual):.1e}); the "
+                 f"scenario's delta = {inp.delta:g} is {'inside' if inp.delta < DELTA_MAX else 'outside'} the "
+                 f"unique range (tau-unique)" if len(roots) > 1 else
+                 f"no delta in [1/x*, 1) with several solutions found at delta = {delta:g}")
     return CheckResult(
-        "remark4", claim, "paper", "numeric", finite, 0, 0 if finite else 1, float(max(counts)),
-        {"tau_max": tau_max, "levels_per_channel": np.array(counts, dtype=float)},
-        f"tau_max per channel = {np.array2string(tau_max, precision=3)} ({source}): "
-        f"{counts} positive levels (x2 with sign, plus 0); {2 * sum(counts) + 6} output values in all")
+        "remark4", claim, "paper", "numeric", holds, 0, int(len(roots) > 1) + int(not finite),
+        float(DELTA_MAX - delta) if len(roots) > 1 else 0.0,
+        {"delta": delta, "epsilon": eps, "e_v": -1.0, "A": A, "tau_roots": np.array(roots),
+         "tau_max": tau_max, "levels_per_channel": np.array(counts, dtype=float)},
+        f"{arbitrary}. {levels}")
+
+
+def _three_roots(delta, eps, e_v):
+    """``(roots, A)``: an ``A`` between the local extrema of ``h(tau) = tau (1
+    + delta tanh(e_v tau / eps))`` and every root of ``h(tau) = A`` (three
+    when h is not monotone, i.e. delta >= 1/x*; else one, at A = 1)."""
+    from scipy.optimize import brentq
+    tau = np.linspace(0, 10 * eps, 200_001)
+    h = lambda x: x * (1 + delta * np.tanh(e_v * x / eps))  # noqa: E731
+    d = np.diff(h(tau))
+    turns = np.flatnonzero(np.sign(d[1:]) != np.sign(d[:-1])) + 1
+    A = 0.5 * (h(tau[turns[0]]) + h(tau[turns[1]])) if turns.size >= 2 else float(h(tau[-1]) / 2)
+    g = h(tau) - A
+    roots = [brentq(lambda x: h(x) - A, tau[k], tau[k + 1], xtol=1e-300, rtol=4 * np.finfo(float).eps)
+             for k in np.flatnonzero(np.sign(g[1:]) != np.sign(g[:-1]))]
+    return roots, float(A)

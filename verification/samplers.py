@@ -13,10 +13,27 @@ error ``|e1_i|`` log-uniform in [1e-4, 50] m in a uniform direction; each
 attitude error component log-uniform in [1e-4, 1] rad with a random sign
 (pitch kept with ``|theta| <= 1.4``); velocity error: 20 % exactly 0,
 40 % ``|e_v_i|`` log-uniform in [1e-8, 1e-2], 40 % in [1e-4, 5]; time
-uniform over the scenario's horizon. A quarter of the samples put one
-relative error per edge of a spanning tree on a quantizer band edge or in the
-dead zone; 15 % align ``e_v1`` with the quantization error of the cross term
-(the direction in which the proof's dropped term is largest).
+uniform over the scenario's horizon. On top of that box, a mixture of
+families aimed at where the inequalities are tight (``family`` says which
+each sample is):
+
+* ``consensus`` (20 %): the consensus manifold, where closed-loop
+  trajectories spend their time: every agent has the same position error
+  ``c`` (``|c|`` log-uniform in [1e-4, 50] m, the formation displaced from
+  its reference) plus a small spread (each agent's ``|s_i|`` log-uniform in
+  [1e-9, 1e-1] |c|; exactly 0 in a fifth of them);
+* ``band-edge`` (25 % of the rest, logarithmic quantizer only): one
+  relative error per edge of a spanning tree on a quantizer band edge or in
+  the dead zone;
+* ``cross-term`` (15 % of the rest, logarithmic quantizer only): ``e_v1``
+  aligned with the quantization error of the cross term (the direction in
+  which the proof's dropped term is largest);
+* ``aim`` marks 40 % of the consensus samples and 10 % of the others, whose
+  velocity errors the Lyapunov checks set at the scale and along the
+  direction of the terms linear in ``e_v`` that ``-k_ev |e_v|^2`` competes
+  with (`verification.lyapunov`: ``e_v = s b / |b|`` with ``b`` the gradient
+  of V3_dot in ``e_v`` at ``e_v = 0`` and ``s`` log-uniform in
+  [1e-3, 10] ``|b| / (2 k_ev)``).
 """
 
 import casadi as ca
@@ -31,6 +48,7 @@ __all__ = ["log_uniform", "signed_log_uniform", "log_quantizer_probe", "hysteres
 BOX_POSITION = 50.0  #: m, largest |e1_i|
 BOX_ATTITUDE = 1.0  #: rad, largest attitude error component
 MAX_PITCH = 1.4  #: rad, |theta| kept below (T(eta2) well conditioned)
+BOX_VELOCITY = 5.0  #: m/s and rad/s, largest |e_v_i|
 
 
 def log_uniform(rng, lo, hi, size):
@@ -100,13 +118,21 @@ def hysteresis_probe(rng, delta, u_min, size, decades=6):
     return u
 
 
+#: Fraction of the fleet samples on the consensus manifold.
+CONSENSUS_FRACTION = 0.2
+#: Fractions of the consensus / other samples whose e_v the checks aim.
+AIM_FRACTION = (0.4, 0.1)
+
+
 def fleet_samples(rng, scenario, size):
-    """Error samples of the fleet (see the module docstring for the box).
+    """Error samples of the fleet (see the module docstring for the box and
+    the families).
 
     Returns
     -------
     dict of numpy.ndarray
-        ``e1`` (size, 3n), ``e2`` (size, 3n), ``e_v`` (size, 6n), ``t`` (size,).
+        ``e1`` (size, 3n), ``e2`` (size, 3n), ``e_v`` (size, 6n), ``t``
+        (size,), ``family`` (size,) of str, ``aim`` (size,) of bool.
     """
     n = scenario.n
     e1 = np.concatenate([random_direction(rng, size, 3)
@@ -120,19 +146,41 @@ def fleet_samples(rng, scenario, size):
 
     kind = rng.choice(3, size, p=[0.2, 0.4, 0.4])
     mag = np.where(kind[:, None] == 1, log_uniform(rng, 1e-8, 1e-2, (size, n)),
-                   log_uniform(rng, 1e-4, 5.0, (size, n)))
+                   log_uniform(rng, 1e-4, BOX_VELOCITY, (size, n)))
     mag[kind == 0] = 0.0
     e_v = np.concatenate([random_direction(rng, size, 6) * mag[:, i:i + 1] for i in range(n)], axis=1)
 
+    family = np.full(size, "box", dtype=object)
+    consensus = rng.random(size) < CONSENSUS_FRACTION
+    family[consensus] = "consensus"
+    _consensus_manifold(rng, e1, consensus)
     m = scenario.measurement
     if m.kind == "logarithmic" and n > 1:
-        rows = rng.random(size) < 0.25
+        rows = ~consensus & (rng.random(size) < 0.25)
+        family[rows] = "band-edge"
         for i, j in _spanning_tree(scenario.graph):
             r = log_quantizer_probe(rng, m.sigma, m.u0, 3 * int(rows.sum()),
                                     upto=BOX_POSITION).reshape(-1, 3)
             e1[rows, 3 * j:3 * j + 3] = e1[rows, 3 * i:3 * i + 3] - r
-        _adversarial_e_v(rng, scenario, e1, e2, e_v, att, rng.random(size) < 0.15)
-    return {"e1": e1, "e2": e2, "e_v": e_v, "t": t}
+        cross = ~consensus & (rng.random(size) < 0.15)
+        family[cross & (family == "box")] = "cross-term"
+        _adversarial_e_v(rng, scenario, e1, e2, e_v, att, cross)
+    aim = rng.random(size) < np.where(consensus, AIM_FRACTION[0], AIM_FRACTION[1])
+    return {"e1": e1, "e2": e2, "e_v": e_v, "t": t, "family": family, "aim": aim}
+
+
+def _consensus_manifold(rng, e1, rows):
+    """On `rows`, every agent's e1 = a common c plus a small spread (module
+    docstring)."""
+    k, n = int(rows.sum()), e1.shape[1] // 3
+    if k == 0:
+        return
+    c = random_direction(rng, k, 3) * log_uniform(rng, 1e-4, BOX_POSITION, (k, 1))
+    scale = np.linalg.norm(c, axis=1, keepdims=True)
+    exact = rng.random((k, 1)) < 0.2
+    spread = [np.where(exact, 0.0, random_direction(rng, k, 3) * log_uniform(rng, 1e-9, 1e-1, (k, 1)) * scale)
+              for _ in range(n)]
+    e1[rows] = np.concatenate([c + s for s in spread], axis=1)
 
 
 def _adversarial_e_v(rng, scenario, e1, e2, e_v, att, rows):

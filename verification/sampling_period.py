@@ -43,10 +43,12 @@ class SampledLinearization:
     laplacian: np.ndarray  #: (n, n) the graph's L
 
     @classmethod
-    def of(cls, scenario, t0=0.0):
-        """Linearize `scenario`'s fleet at the formation at time `t0`."""
+    def of(cls, scenario, t0=0.0, controller=None):
+        """Linearize `scenario`'s fleet at the formation at time `t0`, with
+        the paper's controller or `controller` (one Function per agent, as
+        for `FleetClosedLoop`)."""
         unq = scenario.with_changes(measurement=MeasurementQuantizer("none", 0.0, scenario.measurement.u0))
-        loop = FleetClosedLoop(unq)
+        loop = FleetClosedLoop(unq, controller)
         n = scenario.n
         x, t = loop.x, loop.t
         tau = ca.vertcat(*loop.control(x, t)["tau"])
@@ -149,9 +151,10 @@ def _c2d(A, B, dt):
     return np.asarray(sys.A), np.asarray(sys.B)
 
 
-def check_sampling_period(scenario):
-    """``sampling-period``: the sampled-data loop is stable at the scenario's dt."""
-    lin = SampledLinearization.of(scenario)
+def check_sampling_period(scenario, controller=None):
+    """``sampling-period``: the sampled-data loop is stable at the scenario's
+    dt (with the paper's controller, or `controller`, one per agent)."""
+    lin = SampledLinearization.of(scenario, controller=controller)
     dt = scenario.simulation.dt
     rho = lin.spectral_radius(dt)
     dt_max = lin.largest_stable_dt()
