@@ -89,7 +89,7 @@ PINNED = {
     "P1": "holds", "P2-printed": "fails", "P2": "holds", "P3": "holds", "eq8-printed": "fails",
     "log-sector": "holds", "lemma1": "holds", "eq45": "holds", "eq28": "fails", "eq28-literal": "fails",
     "tau-unique": "holds", "tau-residual": "holds", "eq30": "fails", "eq34": "holds", "eq54": "fails",
-    "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
+    "eq73": "n/a", "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
 }
 
 
@@ -117,6 +117,27 @@ def test_the_optimizer_goes_at_least_as_far_as_the_samples(capsys_module):
             assert 0 < f["best_margin"] and eq54["violations"] == 0
 
 
+def disturbed():
+    from auvsym.scenario import Disturbance
+    sc = load_scenario("paper-admissible")
+    return sc.with_changes(disturbance=Disturbance((2.0, 1.0, 0.5, 0.0, 0.1, 0.1), (0.5, 0.5, 0.5, 0.05, 0.05, 0.05),
+                                                   0.0, 1))
+
+
+def test_eq73_holds_with_the_disturbance_and_fails_without_its_terms():
+    sc = disturbed()
+    th = theorem1(sc)
+    d = th.disturbance
+    assert d["d_bar"] == pytest.approx(np.linalg.norm([2, 1, 0.5, 0, 0.1, 0.1]) + np.linalg.norm([0.5] * 3 + [0.05] * 3))
+    assert d["kappa_d"] == pytest.approx(th.kappa + sc.n * d["d_bar"] ** 2 / (2 * d["chi"]))
+    ok = lyapunov_checks(sc, th, rng(), N, falsify=2)[-1]
+    assert ok.id == "eq73" and ok.verdict == "holds" and ok.falsification["runs"] > 0, ok.detail
+    # with kappa_d = 0 the worst disturbance d_bar |e_v| beats -k_ev |e_v|^2 near e_v = 0
+    wrong = dataclasses.replace(th, disturbance=dict(d, kappa_d=0.0))
+    bad = lyapunov_checks(sc, wrong, rng(), N)[-1]
+    assert bad.verdict == "fails" and bad.violations > 0
+
+
 def test_absolute_and_relative_worst_margins_come_from_their_own_samples():
     from auvsym.verification.lyapunov import _verdict
     lhs = np.array([0.0, 0.0, 0.0])
@@ -131,7 +152,7 @@ def test_checks_that_do_not_apply_say_n_a_and_do_not_count(paper):
     sc = unquantized(paper).with_changes(gains=dataclasses.replace(paper.gains, k_e1=2.0))
     led = app.verify(sc, samples=300, falsify=0)
     na = {c.id for c in led.checks if c.verdict == "n/a"}
-    assert na == {"eq8-printed", "log-sector", "lemma1", "remark4"}
+    assert na == {"eq8-printed", "log-sector", "lemma1", "remark4", "eq73"}
     for cid in na:
         assert "not applicable" in led[cid].detail and led[cid].to_json()["verdict"] == "n/a"
     assert "n/a" in led.table()

@@ -50,7 +50,7 @@ JIT_MAX_INSTRUCTIONS = 20_000
 
 _OUT = ("x", "V1", "V1dot", "rhs30", "rhs30_exact", "scale30", "V2", "V2dot", "rhs34", "scale34",
         "V3", "V3dot_lo", "V3dot_hi", "V3dot_worst", "rhs54", "scale54", "Vn", "Vndot", "rhsn",
-        "scalen", "deadzone")
+        "scalen", "deadzone", "V3dot73", "rhs73", "scale73")
 
 
 class FleetLyapunov:
@@ -137,8 +137,17 @@ class FleetLyapunov:
             deadzone = sum(ca.sum1(ca.fabs(r) < m.u0 / (1 + m.sigma)) for r in rel) if rel else ca.SX(0)
         else:
             deadzone = ca.SX(0)
+        # eq. (73): the worst disturbance |d_i| <= d_bar enters V3_dot as d_bar sum_i |dV3_dot/dq_i|
+        dist = th.disturbance
+        if dist is not None:
+            d_term = dist["d_bar"] * sum(ca.norm_2(grad[6 * i:6 * i + 6]) for i in range(n))
+            V3dot73, rhs73 = V3dot_worst + d_term, -dist["beta_d"] * V3 + dist["kappa_d"]
+            scale73 = scale54 + d_term + dist["beta_d"] * V3 + dist["kappa_d"]
+        else:
+            V3dot73 = rhs73 = scale73 = ca.SX(0)
         outs = [x, V1, V1dot, rhs30, rhs30_exact, scale30, V2, V2dot, rhs34, scale34, V3, V3dot_lo,
-                V3dot_hi, V3dot_worst, rhs54, scale54, Vn, Vndot, rhsn, scalen, deadzone]
+                V3dot_hi, V3dot_worst, rhs54, scale54, Vn, Vndot, rhsn, scalen, deadzone, V3dot73, rhs73,
+                scale73]
         # with q free: eq54's V3_dot for a given applied force, and its scale
         scale54_q = (ca.fabs(V3dot_q) + th.beta * V3 + th.kappa + ca.fabs(V1dot) + ca.fabs(V2dot)
                      + ca.sum1(ca.fabs(grad) * (ca.fabs(tau_all) + ca.fabs(q))))
@@ -302,11 +311,34 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
                  "sum_i e1i^T Delta_i for every sigma in (0, 1)", "beyond", v["Vndot"], v["rhsn"],
                  v["scalen"], s, v, dn, {"V": v["Vn"]}),
     ]
+    results.append(_eq73(scenario, theorem, s, v, on_manifold))
     if falsify <= 0:
         return results
     falsifier = Falsifier(fl)
     say = progress or (lambda _: None)
-    return [_attacked(r, falsifier, fl, s, v, falsify, say) for r in results]
+    return [_attacked(r, falsifier, fl, s, v, falsify, say) if r.applies else r for r in results]
+
+
+def _eq73(scenario, theorem, s, v, on_manifold):
+    """eq. (73) with the scenario's disturbance: ``V3_dot <= -beta_d V3 +
+    kappa_d`` for every disturbance with ``|d_i| <= d_bar`` (the worst one
+    is ``d_bar sum_i |dV3_dot/dq_i|``) and both hysteresis branches; beta_d,
+    kappa_d of (74)-(75) with the chi that minimizes the bound (76)."""
+    claim = ("eq. (73): V3_dot <= -beta_d V3 + kappa_d for every disturbance |d_i| <= d_bar_i (beta_d, "
+             "kappa_d of (74)-(75)), both hysteresis branches")
+    dist = theorem.disturbance
+    if dist is None:
+        return CheckResult("eq73", claim, "paper", "sampled", True, 0, 0, float("nan"), None,
+                           "not applicable: the scenario has no disturbance", applies=False)
+    noise = scenario.disturbance.measurement_noise
+
+    def d73(bad, k):
+        return (f"d_bar = {dist['d_bar']:.6g}, chi = {dist['chi']:.6g} (the minimizer of (76)), beta_d = "
+                f"{dist['beta_d']:.6g}, kappa_d = {dist['kappa_d']:.6g}: {bad.sum()} of {bad.size} samples violate "
+                f"it ({(bad & on_manifold).sum()} with e_v = 0)."
+                + (f" The relative-measurement noise ({noise:g} m) is not in (69)-(76) and not here." if noise
+                   else ""))
+    return _verdict("eq73", claim, "paper", v["V3dot73"], v["rhs73"], v["scale73"], s, v, d73, {"V3": v["V3"]})
 
 
 def _attacked(result, falsifier, fl, s, v, starts, say):

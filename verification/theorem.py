@@ -43,6 +43,9 @@ class Theorem1:
     applicable: bool
     reason: str
     bounds: dict
+    #: eqs. (73)-(75) (``d_bar``, ``chi``, ``beta_d``, ``kappa_d``, ``V3``) for
+    #: a scenario with a disturbance, whether or not eq. (28) holds; else None
+    disturbance: dict | None = None
 
     @property
     def admissible(self):
@@ -95,13 +98,14 @@ def theorem1(scenario, beta=None, kappa=None):
             "e_v": float(np.sqrt(2 * kappa / (beta * m_low))),    # (62)
             "delta_theorem": float(np.sqrt(kappa / beta)),        # Theorem 1's delta
         }
-        if scenario.disturbance is not None:
-            bounds["disturbance"] = _disturbance_bound(scenario, l, m_bar, kappa)
+    disturbance = _disturbance_bound(scenario, l, m_bar, kappa) if scenario.disturbance is not None else None
+    if applicable and disturbance is not None:
+        bounds["disturbance"] = disturbance                       # (76)
     return Theorem1(lambda_2=lam2, lambda_max=lmax, sigma=sigma,
                     sigma_max=(gains.k_e1 + lam2) / lmax, sigma_max_literal=gains.k_e1 / lmax,
                     delta=delta, l=l, m_bar=m_bar, m_low=m_low, beta=beta, kappa=kappa,
                     kappa_statement=kappa_stmt, applicable=applicable, reason=reason,
-                    bounds=bounds)
+                    bounds=bounds, disturbance=disturbance)
 
 
 def _disturbance_bound(scenario, l, m_bar, kappa):
