@@ -117,6 +117,20 @@ def test_the_optimizer_goes_at_least_as_far_as_the_samples(capsys_module):
             assert 0 < f["best_margin"] and eq54["violations"] == 0
 
 
+def test_the_sampler_visits_the_consensus_manifold_with_or_without_quantizer(paper):
+    from auvsym.verification.samplers import BOX_POSITION, fleet_samples
+    for sc in (paper, unquantized(paper)):
+        s = fleet_samples(np.random.default_rng(1), sc, 5000)
+        rows = s["family"] == "consensus"
+        assert 0.15 < rows.mean() < 0.25 and s["aim"][rows].mean() > 0.3
+        e1 = s["e1"][rows].reshape(-1, sc.n, 3)
+        common = e1.mean(axis=1, keepdims=True)
+        spread = np.linalg.norm(e1 - common, axis=2).max(axis=1) / np.linalg.norm(common[:, 0], axis=1)
+        assert spread.max() <= 0.2 and (spread == 0).mean() > 0.1   # every agent near the same error
+        mags = np.linalg.norm(common[:, 0], axis=1)
+        assert mags.min() < 1e-3 and mags.max() > 10 and np.linalg.norm(e1, axis=2).max() <= BOX_POSITION
+
+
 def disturbed():
     from auvsym.scenario import Disturbance
     sc = load_scenario("paper-admissible")

@@ -1,29 +1,32 @@
 """Falsification by optimization (SPEC section 9).
 
 After sampling, each fleet inequality of the proof (eq30, eq34, eq54,
-node-V, and eq73 for a scenario with a disturbance) is attacked by multistart local optimization of its margin ``rhs -
-lhs``, normalised by the scale of the check at the start: CasADi
-``nlpsol`` with IPOPT, exact first and second derivatives from CasADi (the
-Hessian of the Lagrangian up to `EXACT_HESSIAN_AGENTS` agents, L-BFGS
-beyond, where the exact one costs more to build than it saves).
+node-V, and eq73 for a scenario with a disturbance) is attacked by
+multistart local optimization of its margin ``rhs - lhs``, normalised by
+the check's scale at the start: CasADi ``nlpsol`` with IPOPT and exact
+first and second derivatives from CasADi (the Hessian of the Lagrangian up
+to `EXACT_HESSIAN_AGENTS` agents, L-BFGS beyond, where the exact one costs
+more to build than it saves).
 
-The quantizers make the margins piecewise smooth, so each start fixes the
-quantizers' cells at its own point and the optimizer stays inside them:
+The quantizers make the margins piecewise smooth:
 
-* logarithmic quantizer: every relative error ``e1i - e1j`` keeps its
-  quantized value (its band ``(v/(1+sigma), v/(1-sigma)]`` or the dead
-  zone), so the consensus inputs are constants of the problem;
+* logarithmic quantizer: each start fixes its cells, and the optimizer
+  stays inside them: every relative error ``e1i - e1j`` keeps its quantized
+  value (a linear constraint keeps it in its band ``(v/(1+sigma),
+  v/(1-sigma)]`` or in the dead zone), so the consensus inputs are
+  constants of the problem. Two rounds per start re-fix the cells at the
+  point reached, so the search can cross them;
 * hysteresis quantizer: eq54's V3_dot is affine in the applied force ``q``,
   ``V3_dot = V3_dot(0) + g^T q``; the optimizer climbs Lemma 1's envelope
   of every output the quantizer may apply, ``g^T tau + sum_k |g_k|
   max(delta |tau_k|, u_min)`` (Lemma 1 is checked by its own entry), which
-  is smooth but for kinks. The real quantizer is piecewise constant in tau
-  and tau moves a thousand times faster than the state (k_ev = 1000): on it
+  is smooth but for kinks. The real quantizer is piecewise constant in tau,
+  and tau moves a thousand times faster than the state (k_ev = 1000). On it
   directly, or with the force held at the start's branch and ``tau_k``
-  constrained to its band, no IPOPT run converged on `paper` (16 of 16 at
-  the iteration limit) and none improved on its start. The envelope is a
-  search direction, not a verdict: the point found is judged by the
-  check's own function, both real branches.
+  constrained to its band, none of the 16 eq54 runs on `paper` converged
+  and the best point stayed the best sample. The envelope is a search
+  direction, not a verdict: the point found is judged by the check's own
+  function, both real branches.
 
 The start is kept where it is (IPOPT's bound pushes and initial barrier
 parameter are tiny): with its defaults the first iterates moved a sample

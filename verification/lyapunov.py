@@ -15,7 +15,13 @@ rate (the a.e. derivative; V3 jumps where Q switches).
   combination is exact);
 * ``node-V`` (beyond the paper, SPEC section 5): with ``V = sum |e1i|^2/2``
   and ``u Q(u) >= 0``, ``V_dot <= -2 k_e1 V + sum_i e1i^T Delta_i`` for every
-  sigma in (0, 1), i.e. the quantized consensus term is dissipative.
+  sigma in (0, 1), i.e. the quantized consensus term is dissipative;
+* ``eq73``: ``V3_dot <= -beta_d V3 + kappa_d`` under the worst disturbance
+  of the scenario (section 3.4), ``n/a`` without one.
+
+The controller judged is the paper's or a user's; the Lyapunov functions
+are the paper's either way (``e_v = nu - alpha`` with the paper's alpha).
+Each inequality is then attacked by the optimizer (`verification.falsify`).
 """
 
 import dataclasses
@@ -80,7 +86,7 @@ class FleetLyapunov:
         """The symbolic pieces: the fleet state ``x``, time ``t``, the
         consensus symbols ``c`` (3n), the applied-force symbol ``q`` (6n), the
         outputs of `_OUT` as expressions of ``(x, t, c)`` and, for the
-        falsifier, the expressions with ``q`` left free."""
+        falsifier, V3_dot with ``q`` left free and the controllers' ``tau``."""
         loop, sc, n = self.loop, self.scenario, self.scenario.n
         x, t = loop.x, loop.t
         c_sym = [ca.SX.sym(f"c{i}", 3) for i in range(n)]
@@ -148,11 +154,8 @@ class FleetLyapunov:
         outs = [x, V1, V1dot, rhs30, rhs30_exact, scale30, V2, V2dot, rhs34, scale34, V3, V3dot_lo,
                 V3dot_hi, V3dot_worst, rhs54, scale54, Vn, Vndot, rhsn, scalen, deadzone, V3dot73, rhs73,
                 scale73]
-        # with q free: eq54's V3_dot for a given applied force, and its scale
-        scale54_q = (ca.fabs(V3dot_q) + th.beta * V3 + th.kappa + ca.fabs(V1dot) + ca.fabs(V2dot)
-                     + ca.sum1(ca.fabs(grad) * (ca.fabs(tau_all) + ca.fabs(q))))
         return {"x": x, "t": t, "c": ca.vertcat(*c_sym), "q": q, "outs": dict(zip(_OUT, outs)),
-                "V3dot_q": V3dot_q, "scale54_q": scale54_q, "tau": tau_all}
+                "V3dot_q": V3dot_q, "tau": tau_all}
 
     @functools.cached_property
     def function(self):

@@ -19,7 +19,7 @@ each sample is):
 
 * ``consensus`` (20 %): the consensus manifold, where closed-loop
   trajectories spend their time: every agent has the same position error
-  ``c`` (``|c|`` log-uniform in [1e-4, 50] m, the formation displaced from
+  ``c`` (``|c|`` log-uniform in [1e-4, 45] m, the formation displaced from
   its reference) plus a small spread (each agent's ``|s_i|`` log-uniform in
   [1e-9, 1e-1] |c|; exactly 0 in a fifth of them);
 * ``band-edge`` (25 % of the rest, logarithmic quantizer only): one
@@ -175,7 +175,7 @@ def _consensus_manifold(rng, e1, rows):
     k, n = int(rows.sum()), e1.shape[1] // 3
     if k == 0:
         return
-    c = random_direction(rng, k, 3) * log_uniform(rng, 1e-4, BOX_POSITION, (k, 1))
+    c = random_direction(rng, k, 3) * log_uniform(rng, 1e-4, BOX_POSITION / 1.1, (k, 1))  # |c + s_i| in the box
     scale = np.linalg.norm(c, axis=1, keepdims=True)
     exact = rng.random((k, 1)) < 0.2
     spread = [np.where(exact, 0.0, random_direction(rng, k, 3) * log_uniform(rng, 1e-9, 1e-1, (k, 1)) * scale)
