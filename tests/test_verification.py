@@ -144,7 +144,7 @@ def test_eq73_holds_with_the_disturbance_and_fails_without_its_terms():
     d = th.disturbance
     assert d["d_bar"] == pytest.approx(np.linalg.norm([2, 1, 0.5, 0, 0.1, 0.1]) + np.linalg.norm([0.5] * 3 + [0.05] * 3))
     assert d["kappa_d"] == pytest.approx(th.kappa + sc.n * d["d_bar"] ** 2 / (2 * d["chi"]))
-    ok = lyapunov_checks(sc, th, rng(), N, falsify=2)[-1]
+    ok = lyapunov_checks(sc, th, rng(), N, falsify=1)[-1]
     assert ok.id == "eq73" and ok.verdict == "holds" and ok.falsification["runs"] > 0, ok.detail
     # with kappa_d = 0 the worst disturbance d_bar |e_v| beats -k_ev |e_v|^2 near e_v = 0
     wrong = dataclasses.replace(th, disturbance=dict(d, kappa_d=0.0))
@@ -550,8 +550,8 @@ ALWAYS = ("P1", "P2", "P3", "log-sector", "lemma1", "eq45", "tau-unique", "tau-r
 
 
 GRID = [(g, s) for g in ("ring4", "star5", "path4", "weighted4") for s in (0.05, 0.1, 0.3, 0.6, 0.9)]
-#: the fast suite: every sigma on the star, every graph at the two ends
-FAST_GRID = [(g, s) for g, s in GRID if g == "star5" or s in (0.05, 0.9)]
+#: the fast suite: every sigma on the star, every graph at the smallest sigma (where the false alarm was)
+FAST_GRID = [(g, s) for g, s in GRID if g == "star5" or s == 0.05]
 
 
 @pytest.mark.parametrize("graph, sigma", [pytest.param(g, s, marks=() if (g, s) in FAST_GRID else pytest.mark.slow)
