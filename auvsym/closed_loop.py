@@ -189,7 +189,7 @@ class FleetClosedLoop:
             out["alpha"].append(alpha)
         return out
 
-    def paper_alpha(self, x, t, c):
+    def paper_alpha(self, x, t, c, refs=None):
         """Each agent's virtual control ``alpha_i`` as the paper defines it
         (`auvsym.control_law.virtual_control`), whatever controller the loop
         runs: the ``e_v = nu - alpha`` of the proof's Lyapunov functions.
@@ -198,14 +198,18 @@ class FleetClosedLoop:
         ----------
         c : list of SX (3,)
             Consensus inputs.
+        refs : list of SX (9,), optional
+            Per-agent reference estimates (distributed observers); default
+            the true reference.
 
         Returns
         -------
         list of SX (6,)
         """
         ref, att = self.reference(t)
-        return [self.virtual(eta, ci, ref, att, d, self.gains)[2]
-                for (eta, _), ci, d in zip(self.split(x), c, self.offsets)]
+        refs = refs or [ref] * self.n
+        return [self.virtual(eta, ci, r, att, d, self.gains)[2]
+                for (eta, _), ci, r, d in zip(self.split(x), c, refs, self.offsets)]
 
     def plant(self, x, force):
         """Right-hand side of eqs. (1) and (3) for the fleet.
@@ -228,7 +232,7 @@ class FleetClosedLoop:
         """``x(0)`` from the agents' ``eta0``, ``nu0``, shape (12 n,)."""
         return np.concatenate([np.r_[a.eta0, a.nu0] for a in self.scenario.agents])
 
-    def state_from_errors(self, e1, e2, e_v, t, c=None):
+    def state_from_errors(self, e1, e2, e_v, t, c=None, refs=None):
         """The fleet state with given errors at time ``t`` (for samplers).
 
         ``eta1_i = eta1d + d_i + e1_i``, ``eta2_i = eta2d + e2_i`` and
@@ -243,6 +247,8 @@ class FleetClosedLoop:
         c : SX (3 n,), optional
             The consensus inputs to use in alpha (default: those of `e1`, the
             measurement quantizer applied); the falsifier holds them fixed.
+        refs : list of SX (9,), optional
+            Per-agent reference estimates used in alpha (`paper_alpha`).
 
         Returns
         -------
@@ -255,5 +261,5 @@ class FleetClosedLoop:
         # alpha (the paper's, whatever the controller) depends on eta and the consensus only
         x0 = ca.vertcat(*[ca.vertcat(eta[i], ca.SX.zeros(6)) for i in range(self.n)])
         c = self.consensus(e1_list)[0] if c is None else per_agent(c, 3, self.n)
-        alpha = self.paper_alpha(x0, t, c)
+        alpha = self.paper_alpha(x0, t, c, refs)
         return ca.vertcat(*[ca.vertcat(eta[i], alpha[i] + e_v[6 * i:6 * i + 6]) for i in range(self.n)])

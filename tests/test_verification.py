@@ -89,7 +89,7 @@ PINNED = {
     "P1": "holds", "P2-printed": "fails", "P2": "holds", "P3": "holds", "eq8-printed": "fails",
     "log-sector": "holds", "lemma1": "holds", "eq45": "holds", "eq28": "fails", "eq28-literal": "fails",
     "tau-unique": "holds", "tau-residual": "holds", "eq30": "fails", "eq34": "holds", "eq54": "fails",
-    "eq73": "n/a", "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
+    "eq66-printed": "n/a", "eq66": "n/a", "eq73": "n/a", "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
 }
 
 
@@ -144,11 +144,34 @@ def test_eq73_holds_with_the_disturbance_and_fails_without_its_terms():
     d = th.disturbance
     assert d["d_bar"] == pytest.approx(np.linalg.norm([2, 1, 0.5, 0, 0.1, 0.1]) + np.linalg.norm([0.5] * 3 + [0.05] * 3))
     assert d["kappa_d"] == pytest.approx(th.kappa + sc.n * d["d_bar"] ** 2 / (2 * d["chi"]))
-    ok = lyapunov_checks(sc, th, rng(), N, falsify=1)[-1]
+    ok = next(c for c in lyapunov_checks(sc, th, rng(), N, falsify=1) if c.id == "eq73")
     assert ok.id == "eq73" and ok.verdict == "holds" and ok.falsification["runs"] > 0, ok.detail
     # with kappa_d = 0 the worst disturbance d_bar |e_v| beats -k_ev |e_v|^2 near e_v = 0
     wrong = dataclasses.replace(th, disturbance=dict(d, kappa_d=0.0))
-    bad = lyapunov_checks(sc, wrong, rng(), N)[-1]
+    bad = next(c for c in lyapunov_checks(sc, wrong, rng(), N) if c.id == "eq73")
+    assert bad.verdict == "fails" and bad.violations > 0
+
+
+def distributed(name):
+    from auvsym.scenario import ObserverSettings
+    return load_scenario(name).with_changes(observer=ObserverSettings("distributed", 1.0))
+
+
+def test_eq66_holds_corrected_and_the_printed_one_fails_on_paper():
+    from auvsym.verification.observer_bound import observer_checks
+    from auvsym.verification.samplers import fleet_samples
+    from auvsym.verification.lyapunov import FleetLyapunov
+    for name, printed in (("paper-admissible", "holds"), ("paper", "fails")):
+        led = app.verify(distributed(name), falsify=0)  # the default samples and seed
+        p, c = led["eq66-printed"], led["eq66"]
+        assert c.verdict == "holds" and p.verdict == printed, (p.detail, c.detail)
+        if printed == "fails":  # every violation is an aimed sample: the cross term, short of lambda_max(L)
+            assert p.counterexample["lhs"] > p.counterexample["rhs"]
+            assert f"{p.violations} of 10000 samples violate it ({p.violations} with Delta_o aimed" in p.detail
+    # and the corrected bound fails with inflated constants (as eq54 does): the check can fail
+    sc = distributed("paper-admissible")
+    wrong = theorem1(sc, beta=100 * theorem1(sc).beta, kappa=0.0)
+    bad = observer_checks(FleetLyapunov(sc, wrong), rng(), fleet_samples(rng(), sc, N))[1]
     assert bad.verdict == "fails" and bad.violations > 0
 
 
@@ -166,7 +189,7 @@ def test_checks_that_do_not_apply_say_n_a_and_do_not_count(paper):
     sc = unquantized(paper).with_changes(gains=dataclasses.replace(paper.gains, k_e1=2.0))
     led = app.verify(sc, samples=300, falsify=0)
     na = {c.id for c in led.checks if c.verdict == "n/a"}
-    assert na == {"eq8-printed", "log-sector", "lemma1", "remark4", "eq73"}
+    assert na == {"eq8-printed", "log-sector", "lemma1", "remark4", "eq73", "eq66-printed", "eq66"}
     for cid in na:
         assert "not applicable" in led[cid].detail and led[cid].to_json()["verdict"] == "n/a"
     assert "n/a" in led.table()

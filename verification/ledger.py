@@ -22,7 +22,7 @@ __all__ = ["Ledger", "verify", "CHECK_IDS"]
 #: Check ids in ledger order (SPEC section 9).
 CHECK_IDS = ("P1", "P2-printed", "P2", "P3", "eq8-printed", "log-sector", "lemma1", "eq45",
              "eq28", "eq28-literal", "tau-unique", "tau-residual", "eq30", "eq34", "eq54",
-             "eq73", "node-V", "remark4", "sampling-period")
+             "eq66-printed", "eq66", "eq73", "node-V", "remark4", "sampling-period")
 
 
 #: The checks that decide admissibility, hence the exit code (SPEC section
@@ -227,7 +227,7 @@ def verify(scenario, samples=10_000, seed=0, tau_max=None, progress=None, contro
         checks.append(control_claims.check_tau_residual(scenario, _rng(seed, "tau-residual"), samples))
     else:
         checks.append(control_claims.tau_residual_not_applicable(controller.label))
-    say("Lyapunov (eq30, eq34, eq54, node-V, eq73)")
+    say("Lyapunov (eq30, eq34, eq54, node-V, eq73, eq66)")
     checks += lyapunov_checks(scenario, th, _rng(seed, "lyapunov"), samples, controller=per_agent,
                               falsify=falsify, progress=say)
     say("remark4, sampling-period")

@@ -38,6 +38,7 @@ from auvsym.quantizers import hysteresis_branches
 from auvsym.toolchain import compile_function, compiler_available
 
 from .falsify import ATTACKED, Falsifier
+from .observer_bound import observer_checks
 from .results import CheckResult
 from .samplers import BOX_VELOCITY, fleet_samples, log_uniform
 
@@ -315,11 +316,13 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
                  v["scalen"], s, v, dn, {"V": v["Vn"]}),
     ]
     results.append(_eq73(scenario, theorem, s, v, on_manifold))
+    results += observer_checks(fl, rng, s)
     if falsify <= 0:
         return results
     falsifier = Falsifier(fl)
     say = progress or (lambda _: None)
-    return [_attacked(r, falsifier, fl, s, v, falsify, say) if r.applies else r for r in results]
+    return [_attacked(r, falsifier, fl, s, v, falsify, say) if r.id in ATTACKED and r.applies else r
+            for r in results]
 
 
 def _eq73(scenario, theorem, s, v, on_manifold):
