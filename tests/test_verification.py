@@ -157,19 +157,20 @@ def distributed(name):
     return load_scenario(name).with_changes(observer=ObserverSettings("distributed", 1.0))
 
 
-def test_eq66_holds_corrected_and_the_printed_one_fails_on_paper():
+@pytest.mark.parametrize("name, printed", [("paper", "fails"),
+                                           pytest.param("paper-admissible", "holds", marks=pytest.mark.slow)])
+def test_eq66_holds_corrected_and_the_printed_one_fails_on_paper(name, printed):
     from auvsym.verification.observer_bound import observer_checks
     from auvsym.verification.samplers import fleet_samples
     from auvsym.verification.lyapunov import FleetLyapunov
-    for name, printed in (("paper-admissible", "holds"), ("paper", "fails")):
-        led = app.verify(distributed(name), falsify=0)  # the default samples and seed
-        p, c = led["eq66-printed"], led["eq66"]
-        assert c.verdict == "holds" and p.verdict == printed, (p.detail, c.detail)
-        if printed == "fails":  # every violation is an aimed sample: the cross term, short of lambda_max(L)
-            assert p.counterexample["lhs"] > p.counterexample["rhs"]
-            assert f"{p.violations} of 10000 samples violate it ({p.violations} with Delta_o aimed" in p.detail
+    led = app.verify(distributed(name), falsify=0)  # the default samples and seed
+    p, c = led["eq66-printed"], led["eq66"]
+    assert c.verdict == "holds" and p.verdict == printed, (p.detail, c.detail)
+    if printed == "fails":  # every violation is an aimed sample: the cross term, short of lambda_max(L)
+        assert p.counterexample["lhs"] > p.counterexample["rhs"]
+        assert f"{p.violations} of 10000 samples violate it ({p.violations} with Delta_o aimed" in p.detail
     # and the corrected bound fails with inflated constants (as eq54 does): the check can fail
-    sc = distributed("paper-admissible")
+    sc = distributed(name)
     wrong = theorem1(sc, beta=100 * theorem1(sc).beta, kappa=0.0)
     bad = observer_checks(FleetLyapunov(sc, wrong), rng(), fleet_samples(rng(), sc, N))[1]
     assert bad.verdict == "fails" and bad.violations > 0
