@@ -127,7 +127,8 @@ def render(report, figure_paths):
                      f"<span class='{cls}'>{c['verdict'].upper() if c['verdict'] == 'fails' else c['verdict']}</span>",
                      _e(c["reading"]) + " / " + _e(c["method"]),
                      f"samples {fmt(c['samples'])}, violations {fmt(c['violations'])}, worst margin {_e(fmt(c['worst']))}"
-                     f" (relative {_e(fmt(c['worst_relative']))})<br>{_e(c['detail'])}{opt}{cex}"])
+                     + (f" (relative {_e(fmt(c['worst_relative']))})" if isinstance(c["worst_relative"], float) else "")
+                     + f"<br>{_e(c['detail'])}{opt}{cex}"])
     parts.append(_table(["id", "the paper's claim", "verdict", "reading / method", "evidence"], rows))
     if led["bounds"]:
         parts.append("<p>Ultimate bounds: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in _flat(led["bounds"]))) + "</p>")
