@@ -96,7 +96,8 @@ def _add_verify(sub):
     _scenario_arg(p)
     p.add_argument("--samples", type=_samples, default=10_000,
                    help=f"samples per sampled check, 1..{MAX_SAMPLES} (default 10000)")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="sampler and optimizer seed (default 0)")
+    p.add_argument("--seed", type=_nonneg_int, default=0,
+                   help="sampler seed (default 0; one stream per check, the optimizer starts from the samples)")
     _falsify_arg(p)
     _controller_file_arg(p, "judge this controller instead of the paper's law")
     p.add_argument("--json", action="store_true", help="print the ledger as one JSON object")
