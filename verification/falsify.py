@@ -52,6 +52,7 @@ import casadi as ca
 import numpy as np
 
 from auvsym.budget import FALSIFY_STARTS
+from auvsym.quantizers import numeric_log_quantize
 
 from .samplers import BOX_ATTITUDE, BOX_POSITION, BOX_VELOCITY, MAX_PITCH
 
@@ -116,10 +117,9 @@ class Falsifier:
         xs = loop.state_from_errors(E1, E2, EV, ts, c=C)
         if C is None:
             C = ca.vertcat(*loop.consensus(loop.errors(xs, ts)[0])[0])
-        outs, q = parts["outs"], parts["q"]
+        outs = parts["outs"]
         keys = sorted({k for triple in ATTACKED.values() for k in triple})
-        extra = {"V3dot_0": ca.substitute(parts["V3dot_q"], q, ca.DM.zeros(6 * n)),
-                 "grad": ca.jacobian(parts["V3dot_q"], q).T, "tau": parts["tau"]}
+        extra = {k: parts[k] for k in ("V3dot_0", "grad", "tau")}
         f_in = ca.Function("fixed", [parts["x"], parts["t"], parts["c"]],
                            [outs[k] for k in keys] + list(extra.values()))
         vals = dict(zip(keys + list(extra), f_in(xs, ts, C)))
@@ -180,7 +180,7 @@ class Falsifier:
             m = sc.measurement
             for i, j in self._edges:
                 r = e1[3 * i:3 * i + 3] - e1[3 * j:3 * j + 3]
-                q = _log_value(r, m.sigma, m.u0)
+                q = numeric_log_quantize(r, m.sigma, m.u0)
                 a, b = _log_cells(q, m.sigma, m.u0)
                 lbg += list(a)
                 ubg += list(b)
@@ -269,11 +269,6 @@ class Falsifier:
 def _stack(points):
     return {"e1": np.array([p[0] for p in points]), "e2": np.array([p[1] for p in points]),
             "e_v": np.array([p[2] for p in points]), "t": np.array([p[3] for p in points], dtype=float)}
-
-
-def _log_value(r, sigma, u0):
-    from auvsym.quantizers import numeric_log_quantize
-    return numeric_log_quantize(np.asarray(r, dtype=float), sigma, u0)
 
 
 def _log_cells(q, sigma, u0):

@@ -38,7 +38,6 @@ from auvsym.quantizers import hysteresis_branches
 from auvsym.toolchain import compile_function, compiler_available
 
 from .falsify import ATTACKED, Falsifier
-from .observer_bound import observer_checks
 from .results import CheckResult
 from .samplers import BOX_VELOCITY, fleet_samples, log_uniform
 
@@ -87,7 +86,8 @@ class FleetLyapunov:
         """The symbolic pieces: the fleet state ``x``, time ``t``, the
         consensus symbols ``c`` (3n), the applied-force symbol ``q`` (6n), the
         outputs of `_OUT` as expressions of ``(x, t, c)`` and, for the
-        falsifier, V3_dot with ``q`` left free and the controllers' ``tau``."""
+        falsifier, V3_dot's parts affine in ``q`` (``V3dot_0``, ``grad``)
+        and the controllers' ``tau``."""
         loop, sc, n = self.loop, self.scenario, self.scenario.n
         x, t = loop.x, loop.t
         c_sym = [ca.SX.sym(f"c{i}", 3) for i in range(n)]
@@ -106,16 +106,10 @@ class FleetLyapunov:
         V1dot = ca.jtimes(V1, xt, xtdot)
         V2dot = ca.jtimes(V2, xt, xtdot)
         Vndot = ca.jtimes(Vn, xt, xtdot)
-        V3dot_q = ca.jtimes(V3, z, zdot)
-        grad = ca.jacobian(V3dot_q, q).T
-        V3dot_0 = ca.substitute(V3dot_q, q, ca.DM.zeros(6 * n))
         tau_all = ca.vertcat(*tau)
-        if sc.input.kind == "hysteresis":
-            lo, hi = hysteresis_branches(tau_all, sc.input.delta, sc.input.u_min)
-        else:
-            lo = hi = tau_all
-        V3dot_lo, V3dot_hi = V3dot_0 + ca.dot(grad, lo), V3dot_0 + ca.dot(grad, hi)
-        V3dot_worst = V3dot_0 + ca.sum1(ca.fmax(grad * lo, grad * hi))
+        r = v3_rate(V3, z, zdot, q, tau_all, sc)
+        grad, V3dot_0, hi, V3dot_worst = r["grad"], r["V3dot_0"], r["hi"], r["worst"]
+        V3dot_lo, V3dot_hi = V3dot_0 + ca.dot(grad, r["lo"]), V3dot_0 + ca.dot(grad, hi)
 
         parts = loop.split(x)
         R = [rotation(eta[3:6]) for eta, _ in parts]
@@ -156,7 +150,7 @@ class FleetLyapunov:
                 V3dot_hi, V3dot_worst, rhs54, scale54, Vn, Vndot, rhsn, scalen, deadzone, V3dot73, rhs73,
                 scale73]
         return {"x": x, "t": t, "c": ca.vertcat(*c_sym), "q": q, "outs": dict(zip(_OUT, outs)),
-                "V3dot_q": V3dot_q, "tau": tau_all}
+                "V3dot_0": V3dot_0, "grad": grad, "tau": tau_all}
 
     @functools.cached_property
     def function(self):
@@ -214,6 +208,26 @@ class FleetLyapunov:
         out = self._mapped[size](samples["e1"].T, samples["e2"].T, samples["e_v"].T, samples["t"].reshape(1, -1))
         # one row per sample; a scalar output is a vector (size,), even for size = 1
         return {k: v.T.copy() if k == "x" else v[0].copy() for k, v in zip(_OUT, out)}
+
+
+def v3_rate(V3, z, zdot, q, tau, scenario):
+    """V3_dot along ``z_dot`` (a function of the applied force symbol `q`),
+    and its worst over the hysteresis quantizer's two branches for the
+    commanded `tau` (exact: V3_dot is affine in ``q``).
+
+    Returns
+    -------
+    dict
+        ``V3dot_q`` (q free), ``grad`` (dV3_dot/dq), ``V3dot_0`` (q = 0),
+        ``lo``, ``hi`` (the branches), ``worst``.
+    """
+    V3dot_q = ca.jtimes(V3, z, zdot)
+    grad = ca.jacobian(V3dot_q, q).T
+    V3dot_0 = ca.substitute(V3dot_q, q, ca.DM.zeros(q.numel()))
+    inp = scenario.input
+    lo, hi = hysteresis_branches(tau, inp.delta, inp.u_min) if inp.kind == "hysteresis" else (tau, tau)
+    return {"V3dot_q": V3dot_q, "grad": grad, "V3dot_0": V3dot_0, "lo": lo, "hi": hi,
+            "worst": V3dot_0 + ca.sum1(ca.fmax(grad * lo, grad * hi))}
 
 
 def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail, extra=None):
@@ -316,6 +330,7 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
                  v["scalen"], s, v, dn, {"V": v["Vn"]}),
     ]
     results.append(_eq73(scenario, theorem, s, v, on_manifold))
+    from .observer_bound import observer_checks  # it builds on this module
     results += observer_checks(fl, rng, s)
     if falsify <= 0:
         return results
@@ -369,11 +384,7 @@ def _attacked(result, falsifier, fl, s, v, starts, say):
     cex = result.counterexample
     if found["violates"] and (cex is None or found["best_relative"] < result.worst_relative):
         cex = dict(found["point"], source="optimizer")
-    what = ("a counterexample" if found["violates"] else "no violation; closest approach")
-    detail = (f"{result.detail} Optimizer ({found['starts']} IPOPT starts, cells fixed): {what}, margin "
-              f"{found['point']['margin']:.4g} (relative {found['point']['relative_margin']:.3g}); sampling's "
-              f"smallest margins {result.worst:.4g} absolute, {result.worst_relative:.3g} relative.")
-    return dataclasses.replace(result, holds=holds, counterexample=cex, detail=detail, falsification=found)
+    return dataclasses.replace(result, holds=holds, counterexample=cex, falsification=found)
 
 
 def _starts(s, v, lhs_key, rhs_key, scale_key, count):
@@ -386,27 +397,15 @@ def _starts(s, v, lhs_key, rhs_key, scale_key, count):
     structured = np.flatnonzero((s["family"] == "consensus") | s["aim"])
     by_structured = structured[np.argsort(rel[structured], kind="stable")]
     picks = []
-    for order in _interleave(by_rel, by_abs, limit=(count + 1) // 2, taken=picks):
-        picks.append(order)
-    for k in by_structured:
-        if len(picks) >= count:
-            break
-        if k not in picks:
-            picks.append(int(k))
-    for k in by_rel:  # too few structured samples: fill with the next smallest margins
-        if len(picks) >= count:
-            break
-        if k not in picks:
-            picks.append(int(k))
+
+    def take(order, limit):
+        for k in order:
+            if len(picks) >= limit:
+                return
+            if int(k) not in picks:
+                picks.append(int(k))
+    take((k for pair in zip(by_rel, by_abs) for k in pair), (count + 1) // 2)
+    take(by_structured, count)
+    take(by_rel, count)  # too few structured samples: the next smallest margins
     return picks
 
-
-def _interleave(a, b, limit, taken):
-    out = []
-    for x, y in zip(a, b):
-        for k in (int(x), int(y)):
-            if len(out) < limit and k not in out and k not in taken:
-                out.append(k)
-        if len(out) >= limit:
-            break
-    return out

@@ -36,9 +36,9 @@ import casadi as ca
 import numpy as np
 
 from auvsym.evaluation import Buffered
-from auvsym.quantizers import hysteresis_branches
 from auvsym.toolchain import compile_function, compiler_available
 
+from .lyapunov import JIT_MAX_INSTRUCTIONS, _verdict, v3_rate
 from .results import CheckResult
 from .samplers import log_uniform, random_direction
 
@@ -87,14 +87,8 @@ class ObserverLyapunov:
         # the estimates move as the controller's alpha_dot assumes: velocity and acceleration estimates
         z = ca.vertcat(x, t, *c_sym, *ph, *vh)
         zdot = ca.vertcat(loop.plant(x, q), 1, *c_rate, *vh, *ah)
-        V3dot_q = ca.jtimes(V3, z, zdot)
-        grad = ca.jacobian(V3dot_q, q).T
-        V3dot_0 = ca.substitute(V3dot_q, q, ca.DM.zeros(6 * n))
-        if sc.input.kind == "hysteresis":
-            lo, hi = hysteresis_branches(tau, sc.input.delta, sc.input.u_min)
-        else:
-            lo = hi = tau
-        V3dot = V3dot_0 + ca.sum1(ca.fmax(grad * lo, grad * hi))
+        r = v3_rate(V3, z, zdot, q, tau, sc)
+        V3dot, grad, hi = r["worst"], r["grad"], r["hi"]
         p_err = [ph[i] - ref[0:3] for i in range(n)]
         v_err = [vh[i] - ref[3:6] for i in range(n)]
         delta2 = sum(ca.sumsqr(v_err[i] + k_e1 * p_err[i]) for i in range(n))
@@ -121,7 +115,6 @@ class ObserverLyapunov:
     @functools.cached_property
     def compiled(self):
         """`function` compiled (cached), as `FleetLyapunov.compiled` decides."""
-        from .lyapunov import JIT_MAX_INSTRUCTIONS
         if not compiler_available() or self.function.n_instructions() > JIT_MAX_INSTRUCTIONS:
             return None
         with tempfile.TemporaryDirectory(prefix="auvsym-verify-") as tmp:
@@ -158,11 +151,7 @@ def observer_samples(rng, scenario, base, mu):
     a[rng.random(size) < 0.5] = 0.0
     none = rng.random(size) < 0.2
     aimed = ~none & (rng.random(size) < 0.4)
-    e1 = base["e1"].reshape(size, n, 3)
-    g = np.zeros_like(e1)
-    for i in range(n):
-        for j, w in scenario.graph.neighbors(i):
-            g[:, i] += w * (e1[:, i] - e1[:, j])
+    g = np.einsum("ij,sjk->sik", scenario.graph.laplacian, base["e1"].reshape(size, n, 3))  # (L kron I3) e1
     gamma = log_uniform(rng, 1e-2, 1e2, (size, 1)) * mu / scenario.graph.lambda_max
     target = (gamma[:, :, None] * g).reshape(size, 3 * n)
     no_p = aimed & (rng.random(size) < 0.5)
@@ -181,7 +170,6 @@ def observer_checks(lyapunov, rng, base):
     -------
     list of CheckResult
     """
-    from .lyapunov import _verdict
     checks = (("eq66-printed", "eq. (66) as printed: V3_dot <= -(beta - mu) V3 + kappa_o + |Delta_o|^2 / (2 mu), "
                "Delta_o = v - k_e1 p (observer errors p, v; mu = beta/2)", "printed", "rhs_printed"),
               ("eq66", "eq. (66) corrected: V3_dot <= -(beta - mu) V3 + kappa + lambda_max(L) |Delta_o|^2 / (2 mu), "
