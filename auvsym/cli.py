@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import app
+from . import app, load
 from .budget import FALSIFY_STARTS
 from .errors import AuvsymError, AuvsymRuntimeError
 from .files import json_text
@@ -282,6 +282,10 @@ def cmd_simulate(args):
               f" centroid {m.centroid_error:.4g} m")
     print(f"  peak |tau| per channel (max over agents): {np.max(s.tau_peak, axis=0).round(2).tolist()}")
     print(f"  hysteresis switches per channel (sum over agents): {np.sum(s.switches, axis=0).tolist()}")
+    if s.communication is not None:
+        for line in load.describe(s.communication, s.actuation):
+            print(f"  {line}")
+        print(f"  V3 jumps: {s.v3_jumps['sentence']}")
     print(f"  written to {out}/ (trajectory.npz, trajectory.csv, summary.json)")
     return EXIT_OK
 

@@ -124,7 +124,7 @@ class FleetClosedLoop:
         Vn = 0.5 * sum(ca.dot(e, e) for e in e1)
         return {"V1": V1, "V2": V2, "V3": V3, "Vn": Vn}
 
-    def consensus(self, e1, e1_dot=None, noise=None):
+    def consensus(self, e1, e1_dot=None, noise=None, messages=None):
         """The consensus inputs ``sum_j a_ij Q(e1i - e1j)`` and their rates.
 
         Parameters
@@ -134,6 +134,10 @@ class FleetClosedLoop:
             Needed for the rate when the measurements are not quantized.
         noise : list of SX (3,) per directed edge ``(i, j)`` in neighbour
             order, optional: additive measurement noise on ``e1i - e1j``.
+
+        messages : list, optional
+            Receives ``Q(e1i - e1j + noise)`` of every directed edge, in the
+            order of `noise`: what each link carries (`auvsym.load`).
 
         Returns
         -------
@@ -148,7 +152,10 @@ class FleetClosedLoop:
                 rel = e1[i] - e1[j]
                 if noise is not None:
                     rel = rel + noise[i][m]
-                ci += a * self.quantize(rel)
+                sent = self.quantize(rel)
+                ci += a * sent
+                if messages is not None:
+                    messages.append(sent)
                 if not self.quantized and e1_dot is not None:
                     ri += a * (e1_dot[i] - e1_dot[j])
             c.append(ci)

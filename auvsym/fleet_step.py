@@ -32,6 +32,7 @@ from .closed_loop import FleetClosedLoop, per_agent
 from .kinematics import PITCH_LIMIT, J, rotation
 from .errors import AuvsymError
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
+from . import load, lyapunov_jumps
 from .observers import ObserverNetwork
 from .quantizers import hysteresis_step
 from .summary import METRICS
@@ -114,11 +115,21 @@ class FleetStep:
         self.observers = (ObserverNetwork(scenario.graph, tuple(a.pinned for a in scenario.agents),
                                           scenario.observer.nu) if self.distributed else None)
         self.n_obs = self.observers.state_size if self.distributed else 0
-        self.n_edges = sum(len(scenario.graph.neighbors(i)) for i in range(n))
+        # directed edges agent after agent, its neighbours in order: (i, j, a_ij), i receiving from j
+        self.edges = [(i, j, a) for i in range(n) for j, a in scenario.graph.neighbors(i)]
+        self.n_edges = m = len(self.edges)
+        #: the offsets d_i as a (3, n) matrix
+        self.offsets = ca.DM(np.array([a.offset for a in scenario.agents]).T.reshape(3, n))
+        links = m if self.loop.quantized else 0  # the links' counters exist under the log quantizer
         # state z = [x (12n), q (6n), obs, k, tau_peak (6n), switches (6n), ss maxima (5),
-        # first step out of bounds (-1: none)]
+        # first step out of bounds (-1: none), then the load counters (`auvsym.load`) and
+        # the accounting of V3's jumps (`auvsym.lyapunov_jumps`)]
         sizes = [("x", 12 * n), ("q", 6 * n), ("obs", self.n_obs), ("k", 1), ("tau_peak", 6 * n),
-                 ("switches", 6 * n), ("ss", len(METRICS)), ("bad", 1)]
+                 ("switches", 6 * n), ("ss", len(METRICS)), ("bad", 1),
+                 ("msg_prev", 3 * links), ("msg_count", links), ("msg_min", links), ("msg_max", links),
+                 ("tau_prev", 6 * n), ("tau_changes", 6 * n), ("sw_last", 6 * n), ("sw_longest", 6 * n),
+                 ("c_prev", 3 * n), ("refs_prev", 9 * n if self.distributed else 0), ("force_prev", 6 * n),
+                 ("v3", len(lyapunov_jumps.STATE))]
         self.slices, k = {}, 0
         for name, size in sizes:
             self.slices[name] = slice(k, k + size)
@@ -129,7 +140,8 @@ class FleetStep:
         if self.distributed:
             rec.append(("estimate", 9))
         self.record_fields = rec
-        self.record_scalars = ("V1", "V2", "V3") + METRICS
+        #: V3_jump_total and V3_jumps: the sum and the number of V3's jumps up to the sample
+        self.record_scalars = ("V1", "V2", "V3") + METRICS + ("V3_jump_total", "V3_jumps")
 
     # ----- the step ------------------------------------------------------------
     def _build_step(self):
@@ -140,7 +152,7 @@ class FleetStep:
         z, w = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw)
         xz, kz = z[S["x"]], z[S["k"]]
         tz = kz * dt
-        c_all, cr_all, refs_all, att_z, obs_n = measure(xz, tz, z[S["obs"]], w[6 * n:])
+        c_all, cr_all, refs_all, att_z, obs_n, sent = measure(xz, tz, z[S["obs"]], w[6 * n:])
         gains = ca.DM(sc.gains_vector())
         taus, evs = [], []
         inputs = zip(self.loop.controllers, self.loop.split(xz), per_agent(c_all, 3, n), per_agent(cr_all, 3, n),
@@ -155,12 +167,16 @@ class FleetStep:
         states = self.loop.split(xz)
         flags = [out_of_bounds(x_i, tau_i, ca.norm_2(e)) for x_i, tau_i, e in
                  zip(per_agent(xz, 12, n), taus, per_agent(e1_z, 3, n))]
+        ledger, extra = self._ledgers(z, ca.reshape(xz, 12, n), ca.reshape(c_all, 3, n), ca.reshape(refs_all, 9, n),
+                                      att_z, ca.reshape(force_z, 6, n), ca.reshape(ca.vertcat(*taus), 6, n),
+                                      ca.reshape(q_z, 6, n), ca.reshape(sent, 3, self.n_edges),
+                                      scalars[0] + scalars[1])
         z_next = ca.vertcat(plant(xz, force_z), q_z, obs_n, kz + 1, acc_next,
-                            _first_flag(z[S["bad"]], kz, ca.mmax(ca.vertcat(*flags))))
+                            _first_flag(z[S["bad"]], kz, ca.mmax(ca.vertcat(*flags))), ledger)
         parts = {"eta": [eta for eta, _ in states], "nu": [nu for _, nu in states],
                  "tau": taus, "q_tau": per_agent(q_z, 6, n), "e1": per_agent(e1_z, 3, n),
                  "e2": per_agent(e2_z, 3, n), "e_v": evs, "estimate": per_agent(refs_all, 9, n)}
-        record = ca.vertcat(tz, *[ca.vertcat(*parts[name]) for name, _ in self.record_fields], scalars)
+        record = ca.vertcat(tz, *[ca.vertcat(*parts[name]) for name, _ in self.record_fields], scalars, extra)
         return self._functions(z, w, z_next, record)
 
     def _functions(self, z, w, z_next, record):
@@ -185,7 +201,8 @@ class FleetStep:
 
     def _measure(self):
         """SX part before the controllers: measurements, consensus, references,
-        observers. ``measure(x, t, obs, wm) -> (c, c_rate, refs, att, obs_next)``."""
+        observers. ``measure(x, t, obs, wm) -> (c, c_rate, refs, att, obs_next, sent)``,
+        `sent` the quantized relative measurement of every directed edge."""
         sc, n, loop = self.scenario, self.n, self.loop
         x, t = ca.SX.sym("x", 12 * n), ca.SX.sym("t")
         obs = ca.SX.sym("obs", self.n_obs)
@@ -195,7 +212,8 @@ class FleetStep:
         for i in range(n):
             noise.append([wm[3 * (k + m):3 * (k + m) + 3] for m in range(len(sc.graph.neighbors(i)))])
             k += len(sc.graph.neighbors(i))
-        c, c_rate = loop.consensus(e1, loop.e1_dot(x, t), noise)
+        sent = []
+        c, c_rate = loop.consensus(e1, loop.e1_dot(x, t), noise, sent)
         ref, att = loop.reference(t)
         if self.distributed:
             obs_dot, est = self.observers.rhs(obs, ref)
@@ -203,7 +221,8 @@ class FleetStep:
         else:
             refs, obs_next = [ref] * n, obs
         return self._compiled_part(ca.Function(
-            "measure", [x, t, obs, wm], [ca.vertcat(*c), ca.vertcat(*c_rate), ca.vertcat(*refs), att, obs_next]))
+            "measure", [x, t, obs, wm],
+            [ca.vertcat(*c), ca.vertcat(*c_rate), ca.vertcat(*refs), att, obs_next, ca.vertcat(*sent)]))
 
     def _actuate(self):
         """SX part after the controllers: hysteresis quantizer, applied force,
@@ -306,12 +325,61 @@ class FleetStep:
             return compile_function(f, self._jit_dir(), self.libraries)
         return f
 
+    def _ledgers(self, z, X, C, refs, att, Force, Tau, Q, sent, v12):
+        """The load counters (`auvsym.load`) and the accounting of V3's jumps
+        (`auvsym.lyapunov_jumps`) after this step, in the order of their
+        state slices, and the two record scalars of the jumps.
+
+        `X` (12, n), `C` (3, n), `refs` (9, n, or 9 when shared), `Force`,
+        `Tau`, `Q` (6, n), `sent` (3, edges): this step's states, consensus
+        inputs, references, applied and commanded forces and quantized
+        relative measurements; `v12` = V1 + V2 at this step."""
+        S, n, m = self.slices, self.n, self.n_edges
+        k = z[S["k"]]
+        six = lambda name: ca.reshape(z[S[name]], 6, n)  # noqa: E731
+        out = []
+        if self.loop.quantized and m:
+            e, c3, s1 = ca.SX.sym("q", 3), ca.SX.sym("prev", 3), [ca.SX.sym(v) for v in ("count", "lo", "hi")]
+            edge = ca.Function("link_load", [e, c3, *s1], list(load.edge_update(e, c3, *s1))).map(m, "serial")
+            row = lambda name: ca.reshape(z[S[name]], 1, m)  # noqa: E731
+            count, lo, hi = edge(sent, ca.reshape(z[S["msg_prev"]], 3, m), row("msg_count"), row("msg_min"),
+                                 row("msg_max"))
+            out += [ca.vec(sent), ca.vec(count), ca.vec(lo), ca.vec(hi)]
+        kk = ca.SX.sym("k")
+        u = [ca.SX.sym(v, 6) for v in ("tau", "tau_prev", "q", "q_prev", "changes", "last", "longest")]
+        channel = ca.Function("channel_load", [kk, *u], list(load.channel_update(kk, *u))).map(n, "serial")
+        changes, last, longest = channel(k, Tau, six("tau_prev"), Q, six("q"), six("tau_changes"), six("sw_last"),
+                                         six("sw_longest"))
+        out += [ca.vec(Tau), ca.vec(changes), ca.vec(last), ca.vec(longest)]
+        # V3's jumps: K with this step's held inputs and with the last step's, at x_k
+        gains = ca.DM(self.scenario.gains_vector())
+        refs_old = ca.reshape(z[S["refs_prev"]], 9, n) if self.distributed else refs
+        make = lambda v: lyapunov_jumps.kinetic(v, not self.distributed)  # noqa: E731
+        K_new, Kd_new = self._group_apply(make, [X, Force, C, refs, att, self.offsets, gains])
+        K_old, Kd_old = self._group_apply(make, [X, six("force_prev"), ca.reshape(z[S["c_prev"]], 3, n), refs_old,
+                                                 att, self.offsets, gains])
+        changed = ca.mmax(ca.vec(C) != z[S["c_prev"]])
+        if self.distributed:
+            changed = ca.fmax(changed, ca.mmax(ca.vec(refs) != z[S["refs_prev"]]))
+        v3 = lyapunov_jumps.account(self.dt)(k, v12, ca.sum2(K_new), ca.sum2(Kd_new), ca.sum2(K_old),
+                                              ca.sum2(Kd_old), changed, z[S["v3"]])
+        out += [ca.vec(C)] + ([ca.vec(refs)] if self.distributed else []) + [ca.vec(Force), v3]
+        V = dict(zip(lyapunov_jumps.STATE, ca.vertsplit(v3)))
+        return ca.vertcat(*out), ca.vertcat(V["jumps"], V["jump_count"])
+
+    def _group_apply(self, make, inputs):
+        """``make(vehicle)`` (a per-agent Function) mapped over each vehicle's
+        agents; its outputs as (rows, n) matrices, agents in order."""
+        return _apply_grouped([(make(v), idx) for v, idx in self.scenario.vehicles.values()], inputs, self.n)
+
     def initial_state(self, x0=None):
         """``z(0)``: the scenario's initial poses and velocities (or `x0`),
         quantizer outputs 0, observer estimates at the reference at t = 0."""
         z = np.zeros(self.nz)
         z[self.slices["x"]] = self.loop.initial_state if x0 is None else np.asarray(x0, dtype=float)
         z[self.slices["bad"]] = -1
+        z[self.slices["msg_min"]] = np.inf
+        z[self.slices["v3"]] = lyapunov_jumps.initial_state()
         if self.distributed:
             z[self.slices["obs"]] = self.observers.initial_state()
         return z
@@ -353,12 +421,7 @@ class MappedFleetStep(FleetStep):
         super().__init__(*args, **kwargs)
         if self.jit != "off":  # the whole chunk is compiled, with or without C controllers
             self.jit = "chunk" if self.integrator in FIXED_STEP else "off"
-        g = self.scenario.graph
-        # directed edges in the monolithic order: agent after agent, its neighbours in order
-        self.edges = [(i, j, a) for i in range(self.n) for j, a in g.neighbors(i)]
         self.formation_every_step = self.n <= PAIRWISE_MAX
-        #: the offsets d_i as a (3, n) matrix
-        self.offsets = ca.DM(np.array([a.offset for a in self.scenario.agents]).T.reshape(3, self.n))
 
     # ----- per-agent and per-edge Functions ---------------------------------------
     def _agent_errors(self):
@@ -376,14 +439,14 @@ class MappedFleetStep(FleetStep):
         return ca.Function("agent_errors", [x, ref, att, d], [e1, e2, e1_dot])
 
     def _edge(self):
-        """``edge(e1_i, e1_j, w, e1dot_i, e1dot_j, a) -> (a Q(e1_i - e1_j + w), a (e1dot_i - e1dot_j))``
-        for one directed edge (eq. 23)."""
+        """``edge(e1_i, e1_j, w, e1dot_i, e1dot_j, a) -> (a Q(e1_i - e1_j + w), a (e1dot_i - e1dot_j),
+        Q(e1_i - e1_j + w))`` for one directed edge (eq. 23)."""
         loop = self.loop
         ei, ej, w, di, dj = (ca.SX.sym(s, 3) for s in ("ei", "ej", "w", "di", "dj"))
         a = ca.SX.sym("a")
-        term = a * loop.quantize(ei - ej + w)
+        sent = loop.quantize(ei - ej + w)
         rate = a * (di - dj) if not loop.quantized else ca.SX.zeros(3)
-        return ca.Function("edge", [ei, ej, w, di, dj, a], [term, rate])
+        return ca.Function("edge", [ei, ej, w, di, dj, a], [a * sent, rate, sent])
 
     def _actuation(self):
         """``actuation(tau_i, q_prev_i, wf_i, peak_i, sw_i) -> (force_i, q_i, peak_i, sw_i)``."""
@@ -440,7 +503,7 @@ class MappedFleetStep(FleetStep):
         t = z[S["k"]] * dt
         ref, att = sc.reference.function(t)
         E1, E2, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, self.offsets)
-        C, Crate = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)))
+        C, Crate, sent = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)))
         obs_next, refs = z[S["obs"]], ref
         if self.distributed:  # each controller gets its own estimates (19)-(22); one Euler step
             obs_dot, refs = self.observers.mapped_rhs(z[S["obs"]], ref)
@@ -450,11 +513,12 @@ class MappedFleetStep(FleetStep):
         X_next = self._plant_all(X, Force)
         scalars = self._scalars(t, E1, E2, Ev, z[S["ss"]])
         flag = ca.mmax(self._sanity().map(n, "serial")(X, Tau, scalars["e1_norms"]))
+        ledger, extra = self._ledgers(z, X, C, refs, att, Force, Tau, Q, sent, scalars["values"][0] + scalars["values"][1])
         z_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, z[S["k"]] + 1, ca.vec(Peak), ca.vec(Sw),
-                            scalars["ss"], _first_flag(z[S["bad"]], z[S["k"]], flag))
+                            scalars["ss"], _first_flag(z[S["bad"]], z[S["k"]], flag), ledger)
         parts = {"eta": X[0:6, :], "nu": X[6:12, :], "tau": Tau, "q_tau": Q, "e1": E1, "e2": E2, "e_v": Ev,
                  "estimate": refs}
-        record = ca.vertcat(t, *[ca.vec(parts[name]) for name, _ in self.record_fields], scalars["values"])
+        record = ca.vertcat(t, *[ca.vec(parts[name]) for name, _ in self.record_fields], scalars["values"], extra)
         return self._functions(z, w, z_next, record)
 
     def _sanity(self):
@@ -465,21 +529,17 @@ class MappedFleetStep(FleetStep):
     def _consensus(self, E1, E1dot, W):
         """``sum_j a_ij Q(e1i - e1j + w_ij)`` and its rate for every agent, (3, n) each:
         the edge Function mapped over the directed edges, then summed per agent
-        in neighbour order (a sparse product with 0/1 entries)."""
+        in neighbour order (a sparse product with 0/1 entries); and what every
+        edge carries, ``Q(e1i - e1j + w_ij)`` (3, edges)."""
         n, m = self.n, len(self.edges)
         if m == 0:
-            return ca.MX.zeros(3, n), ca.MX.zeros(3, n)
+            return ca.MX.zeros(3, n), ca.MX.zeros(3, n), ca.MX.zeros(3, 0)
         src = [i for i, _, _ in self.edges]
         dst = [j for _, j, _ in self.edges]
         a = ca.DM([[a for _, _, a in self.edges]])
-        terms, rates = self._edge().map(m, "serial")(E1[:, src], E1[:, dst], W, E1dot[:, src], E1dot[:, dst], a)
+        terms, rates, sent = self._edge().map(m, "serial")(E1[:, src], E1[:, dst], W, E1dot[:, src], E1dot[:, dst], a)
         gather = ca.DM(ca.Sparsity.triplet(m, n, list(range(m)), src), 1.0)
-        return ca.mtimes(terms, gather), ca.mtimes(rates, gather)
-
-    def _group_apply(self, make, inputs):
-        """``make(vehicle)`` (a per-agent Function) mapped over each vehicle's
-        agents; its outputs as (rows, n) matrices, agents in order."""
-        return _apply_grouped([(make(v), idx) for v, idx in self.scenario.vehicles.values()], inputs, self.n)
+        return ca.mtimes(terms, gather), ca.mtimes(rates, gather), sent
 
     def _control(self, X, C, Crate, ref, att):
         """Each controller Function mapped over the agents that use it: ``(tau, e_v)``, (6, n) each."""

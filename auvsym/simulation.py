@@ -21,6 +21,7 @@ from .budget import LONG_RUN_S, estimate_simulation
 from .errors import AuvsymError, AuvsymRuntimeError
 from .evaluation import Buffered
 from .fleet_step import SANITY, MappedFleetStep, block_length
+from .summary import ACCUMULATORS
 from .kinematics import PITCH_LIMIT
 from .simulation_files import OUTPUT_FILES, check_outputs, write_outputs
 from .summary import Divergence, SimulationResult, build_summary
@@ -198,7 +199,7 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     records = np.hstack(saved) if saved else np.zeros((step.size1_out(1), 0))
     data = sim.unpack(records)
     wall = time.perf_counter() - start
-    acc = {name: z[sim.slices[name]] for name in ("tau_peak", "switches", "ss")}
+    acc = {name: z[sim.slices[name]] for name in ACCUMULATORS}
     if diverged is None:
         return SimulationResult(scenario, data, build_summary(scenario, sim, data, acc, steps, wall, True), True)
     k_bad, col = diverged

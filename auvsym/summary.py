@@ -8,9 +8,10 @@ import dataclasses
 
 import numpy as np
 
+from . import load, lyapunov_jumps
 from .quantizers import hysteresis_levels
 
-__all__ = ["METRICS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary", "formation_error",
+__all__ = ["METRICS", "ACCUMULATORS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary", "formation_error",
            "convergence_time", "BAND"]
 
 #: The paper's position band (section 4): "less than 0.05 m".
@@ -19,6 +20,11 @@ BAND = 0.05
 #: Summary metrics (SPEC section 12), in the order of the step's accumulators.
 METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
            "formation_error_max", "centroid_error")
+
+
+#: The step's state slices a summary is built from (`auvsym.fleet_step.FleetStep.slices`).
+ACCUMULATORS = ("tau_peak", "switches", "ss", "msg_count", "msg_min", "msg_max", "tau_changes", "sw_last",
+                "sw_longest", "v3")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,13 +81,20 @@ class Summary:
     files: dict | None = None  #: SHA-256 of the files written with it
     #: a user's controller file (`auvsym.user_controller.UserController.to_json`), if one ran
     controller_file: dict | None = None
+    #: bits on every link, periodic and send-on-change, against floats (`auvsym.load.communication`)
+    communication: dict | None = None
+    #: command changes per second and the longest hold per channel (`auvsym.load.actuation`)
+    actuation: dict | None = None
+    #: V3's jumps against its flow (`auvsym.lyapunov_jumps.section`)
+    v3_jumps: dict | None = None
 
     def to_dict(self):
         """Plain data in the layout of ``summary.json``."""
         d = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if f.name in ("diverged", "files", "controller_file") and value is None:
+            if f.name in ("diverged", "files", "controller_file", "communication", "actuation",
+                          "v3_jumps") and value is None:
                 continue
             if dataclasses.is_dataclass(value):
                 value = dataclasses.asdict(value)
@@ -120,7 +133,10 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
     data : dict
         Saved records (`FleetStep.unpack`).
     accumulators : dict of numpy.ndarray
-        ``tau_peak`` (6n,), ``switches`` (6n,), ``ss`` (5,) from the final state.
+        The `ACCUMULATORS` slices of the final state: ``tau_peak`` (6n,),
+        ``switches`` (6n,), ``ss`` (5,), the load counters (`auvsym.load`)
+        and the jump accounting (`auvsym.lyapunov_jumps`); the summary's
+        load and jump sections only when all of them are given.
 
     For a fleet whose step does not take the formation error every step
     (``step.formation_every_step`` false), ``data["formation_error_max"]`` is
@@ -139,6 +155,7 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
     centroid_literal = (float("nan") if empty else float(np.linalg.norm(
         np.mean(data["eta"][-1, :, 0:3], axis=0) - scenario.reference.evaluate(data["t"][-1])[0][0, 0:3])))
     tau_peak = accumulators["tau_peak"].reshape(n, 6)
+    sections = _sections(scenario, step, accumulators, steps) if set(ACCUMULATORS) <= set(accumulators) else {}
     return Summary(
         scenario=scenario.name, scenario_digest=scenario.digest, completed=completed, steps=int(steps),
         dt=step.dt, duration=steps * step.dt, integrator=step.integrator, controller=step.controller_label,
@@ -148,7 +165,20 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
         centroid_offset_literal=centroid_literal, tau_peak=_nested(tau_peak),
         switches=_nested(accumulators["switches"].reshape(n, 6), int),
         levels_used=_levels_used(scenario, tau_peak),
-        formation_error_sampling="every step" if every_step else "saved samples", diverged=diverged)
+        formation_error_sampling="every step" if every_step else "saved samples", diverged=diverged, **sections)
+
+
+def _sections(scenario, step, acc, steps):
+    """The ``communication``, ``actuation`` and ``v3_jumps`` sections."""
+    n, m = scenario.n, acc["msg_count"].size
+    quantized = scenario.measurement.kind == "logarithmic"
+    links = ((acc["msg_count"], acc["msg_min"], acc["msg_max"]) if quantized and m else (None, None, None))
+    comm = load.communication(step.edges, *links, steps, step.dt, scenario.sigma if quantized else None,
+                              scenario.measurement.u0 if quantized else None)
+    shape = lambda name: acc[name].reshape(n, 6)  # noqa: E731
+    act = load.actuation(shape("switches"), shape("tau_changes"), shape("sw_last"), shape("sw_longest"), steps,
+                         step.dt, scenario.input.kind == "hysteresis")
+    return {"communication": comm, "actuation": act, "v3_jumps": lyapunov_jumps.section(acc["v3"])}
 
 
 def formation_error(e1):

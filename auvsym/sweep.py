@@ -44,7 +44,7 @@ __all__ = ["Axis", "Point", "SweepDefinition", "SweepResult", "parse_values", "p
            "SWEEP_FORMAT"]
 
 #: Version of the sweep's definition and row layout (part of every digest).
-SWEEP_FORMAT = 1
+SWEEP_FORMAT = 2
 #: Half-widths of the Monte-Carlo box around each agent's initial state:
 #: position (m, each axis), attitude (rad, roll, pitch and yaw), body
 #: velocity (m/s and rad/s, each component). Uniform draws.
@@ -56,7 +56,13 @@ SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://[A-Za-z0-9.\-]+:[0-9]{1,5}|(tcp|tls
 #: The metrics of a row, in column order (steady state: maxima over the last
 #: 10 % of the horizon; final: at the end).
 METRIC_COLUMNS = (tuple(f"steady_{m}" for m in METRICS) + tuple(f"final_{m}" for m in METRICS)
-                  + ("tau_peak", "switches", "convergence_time"))
+                  + ("tau_peak", "switches", "convergence_time")
+                  # the load (`auvsym.load`): bit/s per link, means over the links; command changes
+                  # per s, means over agents and channels
+                  + ("bits_periodic_per_link", "bits_on_change_per_link", "bits_float64_per_link",
+                     "command_changes_per_s", "command_changes_unquantized_per_s")
+                  # V3's jumps against its flow (`auvsym.lyapunov_jumps`)
+                  + ("v3_flow_change", "v3_jump_change", "v3_jump_increase", "v3_jumps"))
 
 
 def parse_values(text, key="--set"):
@@ -263,7 +269,22 @@ def _simulate(sc, duration):
         out[f"final_{m}"] = getattr(s.final, m)
     out.update(tau_peak=float(np.max(s.tau_peak)), switches=int(np.sum(s.switches)),
                convergence_time=convergence_time(result.data["t"], result.data["position_error_max"]))
+    out.update(_load_columns(s))
     return out
+
+
+def _load_columns(s):
+    """The load and jump columns of a row from a run's `Summary`."""
+    comm, act, v3 = s.communication, s.actuation, s.v3_jumps
+    mean = lambda d: d["mean"] if d else None  # noqa: E731
+    quantized = act["quantized_changes_per_s"]
+    return {"bits_periodic_per_link": mean(comm["periodic_bits_per_s"]),
+            "bits_on_change_per_link": mean(comm["on_change_bits_per_s"]),
+            "bits_float64_per_link": comm["float64_bits_per_s"],
+            "command_changes_per_s": float(np.mean(quantized)) if quantized is not None else None,
+            "command_changes_unquantized_per_s": float(np.mean(act["unquantized_changes_per_s"])),
+            "v3_flow_change": v3["flow_change"], "v3_jump_change": v3["jump_change"],
+            "v3_jump_increase": v3["jump_increase"], "v3_jumps": v3["jumps"]}
 
 
 def run_points(definition, points, scheduler="local", workers=None, on_row=None, client=None):
@@ -356,7 +377,9 @@ def _report_row(kind, key, r):
             "steady_position_error": r.get("steady_position_error_max"),
             "steady_attitude_error": r.get("steady_attitude_error_max"),
             "convergence_time": r.get("convergence_time"), "switches": r.get("switches"),
-            "tau_peak": r.get("tau_peak"), "status": r["status"], "reason": r.get("reason")}
+            "tau_peak": r.get("tau_peak"), "status": r["status"], "reason": r.get("reason"),
+            **({key: r.get(key) for key in ("bits_periodic_per_link", "bits_on_change_per_link",
+                                            "bits_float64_per_link")} if kind == "sigma" else {})}
 
 
 def check_scheduler(scheduler):

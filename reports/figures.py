@@ -12,7 +12,7 @@ from auvsym.files import atomic_write  # noqa: E402
 
 __all__ = ["graph_figure", "paths_figure", "coordination_figure", "position_error_figure",
            "attitude_error_figure", "lyapunov_figure", "force_figure", "sigma_sweep_figure",
-           "delta_sweep_figure", "sweep_figures", "SWEEP_METRICS"]
+           "delta_sweep_figure", "sweep_figures", "load_figure", "v3_jumps_figure", "SWEEP_METRICS"]
 
 COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
@@ -23,6 +23,16 @@ def _save(fig, path, rect=None):
         atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
     finally:
         plt.close(fig)
+
+
+def _axes(ax, xlabel, ylabel, title=None):
+    """Labels, a log-friendly grid and the legend of one axes."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
 
 
 def graph_figure(scenario, path):
@@ -139,17 +149,64 @@ def lyapunov_figure(theorem, data, path):
     note = "" if theorem.applicable else " (premise l < 0 violated: not a bound)"
     ax.semilogy(t, env, "k" + style, lw=1, label=f"eq. (57) envelope{note}")
     ax.axhline(theorem.kappa / theorem.beta, color="0.5", ls="--", lw=0.8, label="kappa / beta, eq. (58)")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("V3 = V1 (m^2) + V2 (rad^2) + kinetic (J)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    ax.set_title("Lyapunov function V3 against the bound of Theorem 1")
+    _axes(ax, "t (s)", "V3 = V1 (m^2) + V2 (rad^2) + kinetic (J)", "Lyapunov function V3 against the bound of Theorem 1")
     _save(fig, path)
     return ("V3 = V1 + V2 + sum e_v^T M e_v / 2 along the simulation, against the envelope "
             "e^{-beta t} V3(0) + kappa/beta (1 - e^{-beta t}) of eq. (57) and its limit kappa/beta. Look at "
             "whether V3 stays below the envelope; spikes are the jumps of alpha at consensus switches. "
             + ("" if theorem.applicable else "Here l >= 0, so the envelope (dotted) is the paper's formula "
                                                "evaluated outside its premise."))
+
+
+def v3_jumps_figure(data, jumps, path):
+    """V3(t) with the samples after which it jumped, and the jumps' running
+    total against the flow's."""
+    t, V3, J, count = data["t"], data["V3"], data["V3_jump_total"], data["V3_jumps"]
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6.4, 5.2), sharex=True)
+    ax.semilogy(t, np.maximum(V3, 1e-300), lw=1, label="V3(t), simulation")
+    marked = np.flatnonzero(np.diff(count, prepend=0) > 0)  # samples with a jump since the one before
+    ax.semilogy(t[marked], np.maximum(V3[marked], 1e-300), "v", ms=4, color=COLORS[3],
+                label=f"a jump since the last sample ({jumps['jumps']} jumps in all)")
+    _axes(ax, "", "V3", "V3 and its jumps")
+    flow = V3 - V3[0] - J if V3.size else V3
+    ax2.plot(t, J, color=COLORS[3], label="sum of the jumps so far")
+    ax2.plot(t, flow, color=COLORS[0], label="change by flow so far, V3(t) - V3(0) - jumps")
+    ax2.axhline(0, color="0.5", lw=0.8)
+    _axes(ax2, "t (s)", "change of V3")
+    _save(fig, path)
+    return ("Top: V3 along the run, a marker on each saved sample after which it jumped (the held consensus "
+            "input, or the estimates, changed). Bottom: the running sum of the jumps against the change by flow. "
+            "Look at whether the jumps' sum stays small beside the flow's decrease: Theorem 1's argument covers "
+            "only the flow. " + jumps["sentence"])
+
+
+def load_figure(rows, comm, path):
+    """Steady-state accuracy against bits per second per link across the
+    sigma sweep: periodic and send-on-change, with the float baseline and an
+    acoustic modem's rate for scale."""
+    from auvsym.load import ACOUSTIC_MODEM_BPS
+    ok = [r for r in rows if r.get("bits_periodic_per_link") and r.get("steady_position_error") is not None]
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for key, mark, label in (("bits_periodic_per_link", "o-", "periodic"),
+                             ("bits_on_change_per_link", "s--", "send-on-change")):
+        x = np.array([r[key] for r in ok], dtype=float)
+        y = np.array([r["steady_position_error"] for r in ok], dtype=float)
+        ax.loglog(np.maximum(x, 1e-3), y, mark, label=f"{label}, one point per sigma")
+        if label == "periodic":
+            for r, xi, yi in zip(ok, x, y):
+                ax.annotate(f"{r['sigma']:g}", (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
+    ax.axvline(comm["float64_bits_per_s"], color="k", lw=1, label="unquantized, float64 every period")
+    ax.axvline(comm["float32_bits_per_s"], color="k", ls=":", lw=1, label="unquantized, float32 every period")
+    ax.axvline(ACOUSTIC_MODEM_BPS, color=COLORS[2], ls="-.", lw=1, label="acoustic modem, 5 kbit/s")
+    _axes(ax, "bits per second per link (mean over the links)", "steady-state max |e1i| (m)",
+          "what the measurement quantizer costs and buys")
+    _save(fig, path)
+    return ("Steady-state position error against the bit rate one link needs, for every sigma of the sweep "
+            "(labels), when each period's message is sent (periodic) and when only changed messages are "
+            "(send-on-change); each component coded as sign, zero and level index over the levels the link "
+            "produced. The vertical lines are the unquantized baselines (three floats every control period) "
+            "and, for scale, a 5 kbit/s acoustic modem. Look at which policy fits under the modem's line, "
+            "and what accuracy each sigma costs.")
 
 
 def force_figure(scenario, data, path):

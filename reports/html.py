@@ -159,14 +159,41 @@ def render(report, figure_paths):
                  + "; steady-state metrics: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in sim["steady_state"].items()))
                  + f"; centroid offset of eq. (5) read literally: {fmt(sim['centroid_offset_literal'])} m.</p>")
 
+    parts.append("<h2 id='jumps'>The jumps of V3</h2>")
+    jumps = sim["v3_jumps"]
+    parts.append(f"<p class='note'>{_e(jumps['sentence'])}</p>")
+    parts.append(_kv({k: v for k, v in jumps.items() if k != "sentence"}))
+    parts.append(_figure(r["figures"]["v3_jumps"], figure_paths))
+
+    parts.append("<h2 id='load'>What quantization buys: bits on the links, changes at the actuators</h2>")
+    parts.append("<ul>" + "".join(f"<li>{_e(line)}</li>" for line in r["load"]) + "</ul>")
+    comm, act = sim["communication"], sim["actuation"]
+    parts.append(_kv({k: v for k, v in _flat({k: v for k, v in comm.items() if k != "per_link"})}))
+    if comm["per_link"]:
+        parts.append(_table(["link", "levels used", "bits per message", "messages (send-on-change)",
+                             "periodic (bit/s)", "send-on-change (bit/s)"],
+                            [[_e(f"{x['from']} -> {x['to']}"), fmt(x["levels"]), fmt(x["bits_per_message"]),
+                              fmt(x["messages_on_change"]), fmt(x["periodic_bits_per_s"]),
+                              fmt(x["on_change_bits_per_s"])] for x in comm["per_link"]]))
+    parts.append(_table(["AUV", "quantized command changes per s (6 channels)", "unquantized changes per s",
+                         "longest hold of the quantized command (s)"],
+                        [[str(i + 1), fmt(act["quantized_changes_per_s"][i] if act["quantized_changes_per_s"] else None),
+                          fmt(act["unquantized_changes_per_s"][i]),
+                          fmt(act["longest_hold_s"][i] if act["longest_hold_s"] else None)]
+                         for i in range(len(act["unquantized_changes_per_s"]))]))
+    parts.append(_figure(r["figures"]["load"], figure_paths))
+
     parts.append("<h2 id='sweeps'>Sweeps</h2>")
     sw = r["sweeps"]
     parts.append(f"<p>{_e(sw['note'])} Horizon {fmt(sw['duration'])} s each.</p>")
     parts.append(_figure(r["figures"]["sigma_sweep"], figure_paths))
     parts.append(_table(["sigma", "steady max |e1| (m)", "steady max |e2| (rad)", "convergence time (s)", "switches",
-                         "peak |tau|", "diverged at (s)"],
+                         "peak |tau|", "bit/s per link, periodic", "bit/s per link, send-on-change",
+                         "bit/s per link, float64", "diverged at (s)"],
                         [[fmt(x["sigma"]), fmt(x["steady_position_error"]), fmt(x["steady_attitude_error"]),
-                          fmt(x["convergence_time"]), fmt(x["switches"]), fmt(x["tau_peak"]), fmt(x["diverged_at"])]
+                          fmt(x["convergence_time"]), fmt(x["switches"]), fmt(x["tau_peak"]),
+                          fmt(x["bits_periodic_per_link"]), fmt(x["bits_on_change_per_link"]),
+                          fmt(x["bits_float64_per_link"]), fmt(x["diverged_at"])]
                          for x in sw["sigma"]]))
     parts.append(_figure(r["figures"]["delta_sweep"], figure_paths))
     parts.append(_table(["delta", "kappa", "switches", "steady max |e1| (m)", "steady max |e2| (rad)",

@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 
 import auvsym
+from auvsym import load
 from auvsym.files import LOCK_NAME, atomic_write, json_text, plain
 
 from . import figures
@@ -197,6 +198,10 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
         "sigma_sweep": ("fig_sweep_sigma.png", "sigma sweep",
                         lambda p: figures.sigma_sweep_figure(sweeps["sigma"], theorem, p)),
         "delta_sweep": ("fig_sweep_delta.png", "delta sweep", lambda p: figures.delta_sweep_figure(sweeps["delta"], p)),
+        "v3_jumps": ("fig_V3_jumps.png", "The jumps of V3",
+                     lambda p: figures.v3_jumps_figure(data, summary.v3_jumps, p)),
+        "load": ("fig_load.png", "Accuracy against bits per link",
+                 lambda p: figures.load_figure(sweeps["sigma"], summary.communication, p)),
         "forces": ("fig_forces.png", "Commanded forces against capability",
                    lambda p: figures.force_figure(scenario, data, p)),
     }
@@ -228,6 +233,7 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
                              f"compared."),
         "slips": _slips(scenario, led, summary),
         "sweeps": sweeps,
+        "load": load.describe(summary.communication, summary.actuation),
         "plausibility": _plausibility(scenario, data, summary),
         "figures": figs,
         "stamp": {"auvsym": auvsym.__version__, "casadi": ca.__version__, "numpy": np.__version__,

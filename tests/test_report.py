@@ -18,7 +18,7 @@ from auvsym.reports.html import fmt, numbers
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 PAPER = (Path(__file__).parents[1] / "auvsym" / "data" / "scenarios" / "paper.toml").read_text()
-SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "sweeps", "plausibility", "stamp")
+SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "jumps", "load", "sweeps", "plausibility", "stamp")
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_report_exit_code_follows_verify_and_writes_everything(report_run, short
     assert json.loads((out / "report.json").read_text())["verify"]["exit_code"] == 1
     assert (out / "index.html").exists() and (out / "report.json").exists()
     assert (out / "simulation" / "summary.json").exists()
-    assert len(list(out.glob("fig*.png"))) == 9
+    assert len(list(out.glob("fig*.png"))) == 11
 
 
 def test_every_section_present(report_run):
@@ -59,7 +59,7 @@ def test_every_image_decodes(report_run):
     _, out = report_run
     page = (out / "index.html").read_text()
     images = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", page)
-    assert len(images) == 9
+    assert len(images) == 11
     for b64 in images:
         img = matplotlib.image.imread(io.BytesIO(base64.b64decode(b64)), format="png")
         assert img.shape[0] > 100 and img.shape[1] > 100
@@ -78,7 +78,7 @@ def test_every_figure_has_a_caption(report_run):
     _, out = report_run
     report = json.loads((out / "report.json").read_text())
     assert set(report["figures"]) == {"graph", "paths", "coordination", "position", "attitude", "lyapunov",
-                                      "sigma_sweep", "delta_sweep", "forces"}
+                                      "sigma_sweep", "delta_sweep", "forces", "v3_jumps", "load"}
     for f in report["figures"].values():
         assert len(f["caption"]) > 60 and "Look at" in f["caption"], f["file"]
 

@@ -170,7 +170,12 @@ def test_a_sweep_on_a_tcp_cluster_equals_plain_simulations(cluster, tmp_path, ca
         s = app.simulate(sc, duration=0.3, jit=False).summary
         expected = {**{f"steady_{m}": getattr(s.steady_state, m) for m in ("position_error_max", "centroid_error")},
                     **{f"final_{m}": getattr(s.final, m) for m in ("position_error_max", "formation_error_max")},
-                    "tau_peak": float(np.max(s.tau_peak)), "switches": int(np.sum(s.switches))}
+                    "tau_peak": float(np.max(s.tau_peak)), "switches": int(np.sum(s.switches)),
+                    # issue 16: the load and V3's jumps of the same run
+                    "bits_periodic_per_link": s.communication["periodic_bits_per_s"]["mean"],
+                    "bits_on_change_per_link": s.communication["on_change_bits_per_s"]["mean"],
+                    "command_changes_per_s": float(np.mean(s.actuation["quantized_changes_per_s"])),
+                    "v3_jump_increase": s.v3_jumps["jump_increase"], "v3_jumps": s.v3_jumps["jumps"]}
         for k, v in expected.items():
             assert r[k] == pytest.approx(v, rel=1e-12, abs=0), k
     assert set(METRIC_COLUMNS) <= set((out / "points.csv").read_text().splitlines()[0].split(","))
