@@ -149,11 +149,20 @@ def lyapunov_figure(theorem, data, path):
     note = "" if theorem.applicable else " (premise l < 0 violated: not a bound)"
     ax.semilogy(t, env, "k" + style, lw=1, label=f"eq. (57) envelope{note}")
     ax.axhline(theorem.kappa / theorem.beta, color="0.5", ls="--", lw=0.8, label="kappa / beta, eq. (58)")
+    if theorem.repaired["premise"]:
+        ax.semilogy(t, theorem.envelope(t, V3[0], repaired=True), color=COLORS[2], lw=1,
+                    label="repaired Theorem 1: beta', kappa'")
+        ax.axhline(theorem.repaired["kappa"] / theorem.repaired["beta"], color=COLORS[2], ls="--", lw=0.8,
+                   label="kappa' / beta'")
     _axes(ax, "t (s)", "V3 = V1 (m^2) + V2 (rad^2) + kinetic (J)", "Lyapunov function V3 against the bound of Theorem 1")
     _save(fig, path)
     return ("V3 = V1 + V2 + sum e_v^T M e_v / 2 along the simulation, against the envelope "
             "e^{-beta t} V3(0) + kappa/beta (1 - e^{-beta t}) of eq. (57) and its limit kappa/beta. Look at "
             "whether V3 stays below the envelope; spikes are the jumps of alpha at consensus switches. "
+            + ("The green curve is the same envelope with the repaired theorem's beta' and kappa' "
+               "(docs/theorem1-repaired.md), which covers the consensus term the paper's proof drops. "
+               if theorem.repaired["premise"] else
+               f"The repaired theorem does not apply: {theorem.repaired['reason']}. ")
             + ("" if theorem.applicable else "Here l >= 0, so the envelope (dotted) is the paper's formula "
                                                "evaluated outside its premise."))
 

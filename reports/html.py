@@ -149,6 +149,19 @@ def render(report, figure_paths):
 
     parts.append("<h2 id='bounds'>Bounds against simulation</h2>")
     parts.append(_figure(r["figures"]["lyapunov"], figure_paths))
+    rep = led["repaired"]
+    parts.append("<p>The paper's Theorem 1 and the repaired one (docs/theorem1-repaired.md: the consensus term "
+                 "sum_i (g_i - c_i)^T Delta_i that the proof drops, bounded with the quantizer's sector and dead "
+                 f"zone). Repaired premise: {'holds' if rep['premise'] else 'fails'}: {_e(rep['reason'])}; "
+                 f"omega = {fmt(rep['omega'])}, omega_bar = {fmt(rep['omega_bar'])}, Young's weights theta = "
+                 f"{fmt(rep['theta'])}.</p>")
+    pb, rb = led["bounds"] or {}, rep["bounds"] or {}
+    parts.append(_table(["constant", "paper (with the slips of SPEC section 8 fixed)", "repaired"],
+                        [[_e(name), _e(fmt(p)), _e(fmt(q))] for name, p, q in (
+                            ("l", led["l"], rep["l"]), ("k_ev", r["scenario"]["gains"]["k_ev"], rep["k_ev"]),
+                            ("beta", led["beta"], rep["beta"]), ("kappa", led["kappa"], rep["kappa"]))]
+                        + [[_e(f"bound on {k}"), _e(fmt(pb.get(k))), _e(fmt(rb.get(k)))]
+                           for k in ("V3", "e_cc", "e2", "e_v", "delta_theorem")]))
     parts.append(_table(["quantity", "Theorem 1 bound", "the paper's claim", "simulated (final)", "simulated (steady state)"],
                         [[_e(b["quantity"]), _e(fmt(b["bound"])), _e(fmt(b["paper_claim"])), _e(fmt(b["final"])),
                           _e(fmt(b["steady_state"]))] for b in r["bounds"]]))

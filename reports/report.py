@@ -116,7 +116,12 @@ def _slips(scenario, led, summary):
                                      "|mean e1i| as the centroid error."},
         {"where": "eqs. (18)-(36)", "text": "under the logarithmic quantizer the consensus term jumps, so alpha is "
                                             "discontinuous and its derivative (used in (49)) has impulses the backstepping "
-                                            "argument ignores; they appear as force spikes."},
+                                            "argument ignores; they appear as force spikes. "
+                                            + summary.v3_jumps["sentence"]},
+        {"where": "eqs. (50)-(54)", "text": "the controller's Xi cancels only the quantized cross term, so V3_dot keeps "
+                                            "sum_i (g_i - c_i)^T Delta_i, which the proof drops, and (27) ignores the "
+                                            "quantizer's dead zone; the repaired Theorem 1 (docs/theorem1-repaired.md, "
+                                            "check eq54-repaired) bounds both: " + checks["eq54-repaired"]["detail"]},
     ]
     if not checks["eq30"]["holds"]:
         out.append({"where": "eqs. (27), (30)", "text": "the cross term is written Q(e1i - e1j)^T Delta_i, the exact derivative of "

@@ -89,6 +89,7 @@ PINNED = {
     "P1": "holds", "P2-printed": "fails", "P2": "holds", "P3": "holds", "eq8-printed": "fails",
     "log-sector": "holds", "lemma1": "holds", "eq45": "holds", "eq28": "fails", "eq28-literal": "fails",
     "tau-unique": "holds", "tau-residual": "holds", "eq30": "fails", "eq34": "holds", "eq54": "fails",
+    "eq54-repaired": "n/a",
     "eq66-printed": "n/a", "eq66": "n/a", "eq73": "n/a", "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
 }
 
@@ -96,7 +97,8 @@ PINNED = {
 @pytest.mark.parametrize("name", ["paper", "paper-admissible"])
 def test_every_headline_verdict_is_pinned(capsys_module, name):
     code, d = capsys_module(name)
-    expected = dict(PINNED, **({"eq28": "holds", "eq54": "holds"} if name == "paper-admissible" else {}))
+    expected = dict(PINNED, **({"eq28": "holds", "eq54": "holds", "eq54-repaired": "holds"}
+                               if name == "paper-admissible" else {}))
     assert {c["id"]: c["verdict"] for c in d["checks"]} == expected
     assert d["blocking"] == ([] if name == "paper-admissible" else ["eq28", "eq54"])
     assert code == (0 if name == "paper-admissible" else 1)
@@ -582,8 +584,13 @@ FAST_GRID = [(g, s) for g, s in GRID if g == "star5" or s == 0.05]
                                           for g, s in GRID])
 def test_no_false_alarm_for_any_sigma_on_several_graphs(tmp_path, graph, sigma):
     led = app.verify(graph_scenario(tmp_path, graph, sigma), samples=400, falsify=0)
-    assert {cid: led[cid].verdict for cid in ALWAYS} == dict.fromkeys(ALWAYS, "holds"), \
+    # the repaired Theorem 1 holds wherever its premise (R9) does; with k_ev = 1000 that is where
+    # eq. (28) holds (star5 from sigma = 0.6 on, path4 and the rings never fail it)
+    assert led.theorem.repaired["premise"] is led.theorem.admissible
+    holding = ALWAYS + (("eq54-repaired",) if led.theorem.admissible else ())
+    assert {cid: led[cid].verdict for cid in holding} == dict.fromkeys(holding, "holds"), \
         [(c.id, c.detail) for c in led.failed]
+    assert led["eq54-repaired"].verdict == ("holds" if led.theorem.admissible else "n/a")
 
 
 @pytest.mark.slow
@@ -591,8 +598,11 @@ def test_no_false_alarm_for_any_sigma_on_several_graphs(tmp_path, graph, sigma):
 @pytest.mark.parametrize("sigma", [0.05, 0.3, 0.9])
 def test_no_false_alarm_under_falsification(tmp_path, graph, sigma):
     led = app.verify(graph_scenario(tmp_path, graph, sigma), samples=2000)
-    assert {cid: led[cid].verdict for cid in ALWAYS} == dict.fromkeys(ALWAYS, "holds")
-    assert all(led[cid].falsification["runs"] > 0 for cid in ("eq30", "eq34", "eq54", "node-V"))
+    premise = led.theorem.repaired["premise"]
+    holding = ALWAYS + (("eq54-repaired",) if premise else ())
+    assert {cid: led[cid].verdict for cid in holding} == dict.fromkeys(holding, "holds")
+    attacked = ("eq30", "eq34", "eq54", "node-V") + (("eq54-repaired",) if premise else ())
+    assert all(led[cid].falsification["runs"] > 0 for cid in attacked)
 
 
 @pytest.mark.parametrize("sigma", [0.05, 0.1, 0.3, 0.6, 0.9])

@@ -1,7 +1,7 @@
 """Falsification by optimization (SPEC section 9).
 
 After sampling, each fleet inequality of the proof (eq30, eq34, eq54,
-node-V, and eq73 for a scenario with a disturbance) is attacked by
+eq54-repaired, node-V, and eq73 for a scenario with a disturbance) is attacked by
 multistart local optimization of its margin ``rhs - lhs``, normalised by
 the check's scale at the start: CasADi ``nlpsol`` with IPOPT and exact
 first and second derivatives from CasADi (the Hessian of the Lagrangian up
@@ -61,7 +61,8 @@ __all__ = ["FALSIFY_STARTS", "ATTACKED", "Falsifier"]
 #: The inequalities attacked, and the outputs of `FleetLyapunov.function`
 #: that are their ``(lhs, rhs, scale)``.
 ATTACKED = {"eq30": ("V1dot", "rhs30", "scale30"), "eq34": ("V2dot", "rhs34", "scale34"),
-            "eq54": ("V3dot_worst", "rhs54", "scale54"), "node-V": ("Vndot", "rhsn", "scalen"),
+            "eq54": ("V3dot_worst", "rhs54", "scale54"), "eq54-repaired": ("V3dot_worst", "rhs54r", "scale54r"),
+            "node-V": ("Vndot", "rhsn", "scalen"),
             "eq73": ("V3dot73", "rhs73", "scale73")}
 #: IPOPT runs per start, each from the best point of the one before with
 #: the cells fixed anew there (so the search can cross cells).
@@ -130,6 +131,7 @@ class Falsifier:
             bound = ca.fmax(inp.delta * ca.fabs(tau), inp.u_min)
             envelope = vals["V3dot_0"] + ca.dot(g, tau) + ca.dot(ca.fabs(g), bound)
             checks["eq54"] = (envelope, vals["rhs54"], vals["scale54"])
+            checks["eq54-repaired"] = (envelope, vals["rhs54r"], vals["scale54r"])
             checks["eq73"] = (envelope + vals["V3dot73"] - vals["V3dot_worst"], vals["rhs73"], vals["scale73"])
         # constraints: the log quantizer's cells, the box's norms and the pitch
         g = []

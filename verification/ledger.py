@@ -22,7 +22,7 @@ __all__ = ["Ledger", "verify", "CHECK_IDS"]
 #: Check ids in ledger order (SPEC section 9).
 CHECK_IDS = ("P1", "P2-printed", "P2", "P3", "eq8-printed", "log-sector", "lemma1", "eq45",
              "eq28", "eq28-literal", "tau-unique", "tau-residual", "eq30", "eq34", "eq54",
-             "eq66-printed", "eq66", "eq73", "node-V", "remark4", "sampling-period")
+             "eq54-repaired", "eq66-printed", "eq66", "eq73", "node-V", "remark4", "sampling-period")
 
 
 #: The checks that decide admissibility, hence the exit code (SPEC section
@@ -85,7 +85,7 @@ class Ledger:
             "delta": th.delta, "l": th.l, "beta": th.beta, "kappa": th.kappa,
             "kappa_statement": th.kappa_statement, "m_bar": th.m_bar, "m_low": th.m_low,
             "bounds_applicable": th.applicable, "bounds_reason": th.reason, "bounds": th.bounds,
-            "samples": self.samples, "seed": self.seed, "falsify_starts": self.falsify,
+            "repaired": th.repaired, "samples": self.samples, "seed": self.seed, "falsify_starts": self.falsify,
             "wall_time_s": self.wall_time_s, "admissibility_checks": list(ADMISSIBILITY),
             "blocking": [c.id for c in self.blocking], "failed": [c.id for c in self.failed],
             "exit_code": self.exit_code, "checks": [c.to_json() for c in self.checks],
@@ -109,6 +109,14 @@ class Ledger:
                          f"|e2| <= {b['e2']:.4g} rad, |e_v| <= {b['e_v']:.4g} (60)-(62)")
         else:
             lines.append(f"ultimate bounds (60)-(62): not applicable: {th.reason}")
+        rep = th.repaired
+        if rep["premise"]:
+            b = rep["bounds"]
+            lines.append(f"repaired Theorem 1 (docs/theorem1-repaired.md): beta' = {rep['beta']:.6g}, kappa' = "
+                         f"{rep['kappa']:.6g}; V3 <= {b['V3']:.4g}, |e_cc| <= {b['e_cc']:.4g} m, |e2| <= "
+                         f"{b['e2']:.4g} rad, |e_v| <= {b['e_v']:.4g}")
+        else:
+            lines.append(f"repaired Theorem 1: premise fails: {rep['reason']}")
         lines += ["", f"{'id':<16}{'verdict':<9}{'reading':<11}{'method':<10}{'samples':>9}"
                       f"{'violations':>11}{'worst':>12}{'worst rel':>12}{'optimizer':>12}"]
         for c in self.checks:
@@ -227,7 +235,7 @@ def verify(scenario, samples=10_000, seed=0, tau_max=None, progress=None, contro
         checks.append(control_claims.check_tau_residual(scenario, _rng(seed, "tau-residual"), samples))
     else:
         checks.append(control_claims.tau_residual_not_applicable(controller.label))
-    say("Lyapunov (eq30, eq34, eq54, node-V, eq73, eq66)")
+    say("Lyapunov (eq30, eq34, eq54, eq54-repaired, node-V, eq73, eq66)")
     checks += lyapunov_checks(scenario, th, _rng(seed, "lyapunov"), samples, controller=per_agent,
                               falsify=falsify, progress=say)
     say("remark4, sampling-period")

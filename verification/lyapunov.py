@@ -13,6 +13,9 @@ rate (the a.e. derivative; V3 jumps where Q switches).
 * ``eq54``: ``V3_dot <= -beta V3 + kappa``, worst of both hysteresis branches
   per channel (V3_dot is affine in the applied force, so the worst
   combination is exact);
+* ``eq54-repaired``: the same with the repaired Theorem 1's ``beta'``,
+  ``kappa'`` (`verification.theorem.repaired_constants`), ``n/a`` where its
+  premise fails;
 * ``node-V`` (beyond the paper, SPEC section 5): with ``V = sum |e1i|^2/2``
   and ``u Q(u) >= 0``, ``V_dot <= -2 k_e1 V + sum_i e1i^T Delta_i`` for every
   sigma in (0, 1), i.e. the quantized consensus term is dissipative;
@@ -56,7 +59,7 @@ JIT_MAX_INSTRUCTIONS = 20_000
 
 _OUT = ("x", "V1", "V1dot", "rhs30", "rhs30_exact", "scale30", "V2", "V2dot", "rhs34", "scale34",
         "V3", "V3dot_lo", "V3dot_hi", "V3dot_worst", "rhs54", "scale54", "Vn", "Vndot", "rhsn",
-        "scalen", "deadzone", "V3dot73", "rhs73", "scale73")
+        "scalen", "deadzone", "V3dot73", "rhs73", "scale73", "rhs54r", "scale54r")
 
 
 class FleetLyapunov:
@@ -129,8 +132,14 @@ class FleetLyapunov:
 
         scale30 = ca.fabs(V1dot) + ca.fabs(2 * self.l * V1) + ca.fabs(cross_q)
         scale34 = ca.fabs(V2dot) + ca.fabs(2 * sc.gains.k_e2 * V2) + ca.fabs(cross34)
-        scale54 = (ca.fabs(V3dot_worst) + th.beta * V3 + th.kappa + ca.fabs(V1dot) + ca.fabs(V2dot)
-                   + ca.sum1(ca.fabs(grad) * (ca.fabs(tau_all) + ca.fabs(hi))))
+        terms54 = ca.fabs(V3dot_worst) + ca.fabs(V1dot) + ca.fabs(V2dot) + ca.sum1(ca.fabs(grad) * (ca.fabs(tau_all)
+                                                                                                + ca.fabs(hi)))
+        scale54 = terms54 + th.beta * V3 + th.kappa
+        rep = th.repaired
+        if rep is not None and rep["premise"]:
+            rhs54r, scale54r = -rep["beta"] * V3 + rep["kappa"], terms54 + rep["beta"] * V3 + rep["kappa"]
+        else:
+            rhs54r = scale54r = ca.SX(0)
         scalen = ca.fabs(Vndot) + ca.fabs(2 * sc.gains.k_e1 * Vn) + ca.fabs(crossn)
         if loop.quantized:
             m = sc.measurement
@@ -148,7 +157,7 @@ class FleetLyapunov:
             V3dot73 = rhs73 = scale73 = ca.SX(0)
         outs = [x, V1, V1dot, rhs30, rhs30_exact, scale30, V2, V2dot, rhs34, scale34, V3, V3dot_lo,
                 V3dot_hi, V3dot_worst, rhs54, scale54, Vn, Vndot, rhsn, scalen, deadzone, V3dot73, rhs73,
-                scale73]
+                scale73, rhs54r, scale54r]
         return {"x": x, "t": t, "c": ca.vertcat(*c_sym), "q": q, "outs": dict(zip(_OUT, outs)),
                 "V3dot_0": V3dot_0, "grad": grad, "tau": tau_all}
 
@@ -273,7 +282,8 @@ def _aim(fl, s, rng):
 
 def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=None, l=None, virtual=None,
                     falsify=0, progress=None):
-    """eq30, eq34, eq54 and node-V on `samples` fleet samples, then each
+    """eq30, eq34, eq54, eq54-repaired, node-V, eq73 and the observer's eq66
+    on `samples` fleet samples, then each
     attacked by `falsify` optimizer starts (`verification.falsify`).
 
     Returns
@@ -329,6 +339,7 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
                  "sum_i e1i^T Delta_i for every sigma in (0, 1)", "beyond", v["Vndot"], v["rhsn"],
                  v["scalen"], s, v, dn, {"V": v["Vn"]}),
     ]
+    results.append(_eq54_repaired(theorem, s, v, on_manifold, dz))
     results.append(_eq73(scenario, theorem, s, v, on_manifold))
     from .observer_bound import observer_checks  # it builds on this module
     results += observer_checks(fl, rng, s)
@@ -338,6 +349,29 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
     say = progress or (lambda _: None)
     return [_attacked(r, falsifier, fl, s, v, falsify, say) if r.id in ATTACKED and r.applies else r
             for r in results]
+
+
+def _eq54_repaired(theorem, s, v, on_manifold, dz):
+    """The repaired Theorem 1 (docs/theorem1-repaired.md): ``V3_dot <=
+    -beta' V3 + kappa'`` in the worst hysteresis branch, where its premise
+    (R9) holds; ``n/a`` with the reason otherwise."""
+    rep = theorem.repaired
+    claim = ("repaired Theorem 1 (beyond the paper): V3_dot <= -beta' V3 + kappa' with the uncompensated "
+             "consensus term sum_i (g_i - c_i)^T Delta_i bounded by the quantizer's sector and dead zone, both "
+             "hysteresis branches")
+    if not rep["premise"]:
+        return CheckResult("eq54-repaired", claim, "beyond", "sampled", True, 0, 0, float("nan"), None,
+                           f"not applicable: {rep['reason']}", applies=False)
+
+    def d(bad, k):
+        theta = ", ".join(f"{x:.4g}" for x in rep["theta"]) if rep["theta"] else "none (no gap)"
+        return (f"beta' = {rep['beta']:.6g}, kappa' = {rep['kappa']:.6g} (paper: beta = {theorem.beta:.6g}, "
+                f"kappa = {theorem.kappa:.6g}); l' = {rep['l']:.6g}, k_ev' = {rep['k_ev']:.6g}, weights "
+                f"theta = {theta}, omega_bar = {rep['omega_bar']:.6g}; {rep['reason']}. {bad.sum()} of {bad.size} "
+                f"samples violate it ({(bad & on_manifold).sum()} with e_v = 0, {(bad & dz).sum()} with a relative "
+                f"error in the dead zone).")
+    return _verdict("eq54-repaired", claim, "beyond", v["V3dot_worst"], v["rhs54r"], v["scale54r"], s, v, d,
+                    {"V3": v["V3"], "V3dot_lower_branch": v["V3dot_lo"], "V3dot_upper_branch": v["V3dot_hi"]})
 
 
 def _eq73(scenario, theorem, s, v, on_manifold):

@@ -4,7 +4,14 @@
   algebraic connectivity, not ``lambda_min(L) = 0`` (SPEC section 5);
 * ``beta = min{2|l|, 2 k_e2, 2 k_ev / m_bar}`` (55);
 * ``kappa`` of (51), with the factor 6 that Theorem 1's statement drops;
-* ultimate bounds (58), (60)-(62), envelope (57), disturbances (73)-(76).
+* ultimate bounds (58), (60)-(62), envelope (57), disturbances (73)-(76);
+* the repaired Theorem 1 (`repaired`, derived in docs/theorem1-repaired.md):
+  the proof of (30) writes the cross term with ``Q(e1i - e1j)``, the exact
+  ``V1_dot`` has ``e1i - e1j``; the controller's Xi cancels only the
+  quantized one, so ``V3_dot`` keeps ``sum_i (g_i - c_i)^T Delta_i``. Bounded
+  with the sector and the dead zone of the quantizer and split by Young's
+  inequality between ``|l|`` and ``k_ev`` with optimised weights, it gives
+  ``beta'``, ``kappa'`` and the premise they need.
 
 The bounds apply only if ``l < 0`` (eq. 28); otherwise they are reported as
 not applicable with the reason.
@@ -13,10 +20,10 @@ not applicable with the reason.
 import dataclasses
 
 import numpy as np
-from scipy.optimize import minimize_scalar
+from scipy.optimize import minimize, minimize_scalar
 from scipy.special import lambertw
 
-__all__ = ["TANH_CONSTANT", "TANH_CONSTANT_EXACT", "Theorem1", "theorem1"]
+__all__ = ["TANH_CONSTANT", "TANH_CONSTANT_EXACT", "Theorem1", "theorem1", "repaired_constants"]
 
 #: The constant of eq. (45) as printed.
 TANH_CONSTANT = 0.2785
@@ -46,16 +53,21 @@ class Theorem1:
     #: eqs. (73)-(75) (``d_bar``, ``chi``, ``beta_d``, ``kappa_d``, ``V3``) for
     #: a scenario with a disturbance, whether or not eq. (28) holds; else None
     disturbance: dict | None = None
+    #: the repaired Theorem 1 (`repaired_constants`): ``premise``, ``reason``,
+    #: ``beta``, ``kappa``, the weights, ``bounds``
+    repaired: dict | None = None
 
     @property
     def admissible(self):
         """Eq. (28) with lambda_2: ``sigma < sigma_max``."""
         return self.sigma < self.sigma_max
 
-    def envelope(self, t, V3_0):
-        """Eq. (57): ``e^{-beta t} V3(0) + kappa/beta (1 - e^{-beta t})``."""
+    def envelope(self, t, V3_0, repaired=False):
+        """Eq. (57): ``e^{-beta t} V3(0) + kappa/beta (1 - e^{-beta t})``;
+        with `repaired`, the repaired theorem's ``beta'``, ``kappa'``."""
+        beta, kappa = ((self.repaired["beta"], self.repaired["kappa"]) if repaired else (self.beta, self.kappa))
         t = np.asarray(t, dtype=float)
-        return np.exp(-self.beta * t) * V3_0 + self.kappa / self.beta * (1 - np.exp(-self.beta * t))
+        return np.exp(-beta * t) * V3_0 + kappa / beta * (1 - np.exp(-beta * t))
 
     def to_json(self):
         return dataclasses.asdict(self)
@@ -91,13 +103,7 @@ def theorem1(scenario, beta=None, kappa=None):
               f"{(gains.k_e1 + lam2) / lmax:.6g}); step (52) of the proof needs l < 0")
     bounds = {}
     if applicable:
-        bounds = {
-            "V3": kappa / beta,                                   # (58)
-            "e_cc": float(np.sqrt(2 * kappa / beta)),             # (60)
-            "e2": float(np.sqrt(2 * kappa / beta)),               # (61)
-            "e_v": float(np.sqrt(2 * kappa / (beta * m_low))),    # (62)
-            "delta_theorem": float(np.sqrt(kappa / beta)),        # Theorem 1's delta
-        }
+        bounds = _ultimate(kappa, beta, m_low)
     disturbance = _disturbance_bound(scenario, l, m_bar, kappa) if scenario.disturbance is not None else None
     if applicable and disturbance is not None:
         bounds["disturbance"] = disturbance                       # (76)
@@ -105,7 +111,96 @@ def theorem1(scenario, beta=None, kappa=None):
                     sigma_max=(gains.k_e1 + lam2) / lmax, sigma_max_literal=gains.k_e1 / lmax,
                     delta=delta, l=l, m_bar=m_bar, m_low=m_low, beta=beta, kappa=kappa,
                     kappa_statement=kappa_stmt, applicable=applicable, reason=reason,
-                    bounds=bounds, disturbance=disturbance)
+                    bounds=bounds, disturbance=disturbance,
+                    repaired=repaired_constants(scenario, l, kappa, m_bar, m_low, lam2, lmax))
+
+
+def repaired_constants(scenario, l, kappa, m_bar, m_low, lam2, lmax):
+    """The repaired Theorem 1 (docs/theorem1-repaired.md, step by step).
+
+    With ``omega = (1 - sigma) u0 / (1 + sigma)`` (the log quantizer's error
+    beyond ``sigma |u|``, reached in its dead zone) and ``omega_bar =
+    sqrt(3) omega sqrt(sum_e a_e)``, for weights ``theta_1, theta_2,
+    theta_3 > 0``::
+
+        l'     = l + (theta_1 + theta_2) / 2                       (R7)
+        k_ev'  = k_ev - lambda_max sigma^2 / (2 theta_2) - theta_3 / 2
+        beta'  = min{2 |l'|, 2 k_e2, 2 k_ev' / m_bar}              (R8)
+        kappa' = kappa + lambda_max omega_bar^2 (lambda_max / (2 theta_1) + 1 / (2 theta_3))
+
+    and ``V3_dot <= -beta' V3 + kappa'`` whenever ``l' < 0`` and ``k_ev' >
+    0``. Weights with both exist iff ``l < 0`` and ``lambda_max sigma^2 < 4
+    |l| k_ev`` (the premise, R9); they are chosen to minimise the ultimate
+    bound ``kappa' / beta'`` (Nelder-Mead on their logarithms; any feasible
+    weights give a valid bound, so the optimiser's accuracy only affects
+    how tight it is). Without the log quantizer the gap is 0 and the
+    constants are the paper's.
+
+    Returns
+    -------
+    dict
+        ``premise`` (bool), ``reason``, ``omega``, ``omega_bar``,
+        ``theta`` ([theta_1, theta_2, theta_3] or None), ``l``, ``k_ev``,
+        ``beta``, ``kappa`` (the repaired ones; None without the premise)
+        and ``bounds`` (58), (60)-(62) with them.
+    """
+    k_e2, k_ev = scenario.gains.k_e2, scenario.gains.k_ev
+    sigma = scenario.sigma
+    quantized = scenario.measurement.kind == "logarithmic"
+    omega = (1 - sigma) * scenario.measurement.u0 / (1 + sigma) if quantized else 0.0
+    omega_bar = float(np.sqrt(3) * omega * np.sqrt(sum(scenario.graph.weights)))
+    out = {"omega": omega, "omega_bar": omega_bar, "theta": None, "l": None, "k_ev": None, "beta": None,
+           "kappa": None, "bounds": {}}
+    if not l < 0:
+        return {**out, "premise": False, "reason": f"l = {l:.6g} >= 0: eq. (28) fails, and with it (R9)"}
+    if not quantized:
+        beta = min(2 * abs(l), 2 * k_e2, 2 * k_ev / m_bar)
+        return {**out, "premise": True, "reason": "unquantized measurements: no gap, the paper's constants",
+                "l": l, "k_ev": k_ev, "beta": beta, "kappa": kappa, "bounds": _ultimate(kappa, beta, m_low)}
+    need = lmax * sigma ** 2
+    if not need < 4 * abs(l) * k_ev:
+        return {**out, "premise": False,
+                "reason": f"lambda_max sigma^2 = {need:.6g} >= 4 |l| k_ev = {4 * abs(l) * k_ev:.6g}: no weights "
+                          f"make l' < 0 and k_ev' > 0 (R9)"}
+
+    def constants(theta):
+        t1, t2, t3 = theta
+        lp = l + (t1 + t2) / 2
+        kp = k_ev - need / (2 * t2) - t3 / 2
+        if not (lp < 0 and kp > 0):
+            return None
+        beta = min(2 * abs(lp), 2 * k_e2, 2 * kp / m_bar)
+        kap = kappa + lmax * omega_bar ** 2 * (lmax / (2 * t1) + 1 / (2 * t3))
+        return lp, kp, beta, kap
+
+    def objective(log_theta):
+        c = constants(np.exp(log_theta))
+        return np.inf if c is None else c[3] / c[2]
+
+    # starts: theta_2 at the geometric middle of its interval (need / (2 k_ev), 2 |l|), the others a
+    # fraction of what is left of |l| and of k_ev
+    lo2, hi2 = need / (2 * k_ev), 2 * abs(l)
+    best = None
+    for frac in (0.5, 0.1, 0.01):
+        t2 = np.sqrt(lo2 * hi2) if lo2 > 0 else hi2 * frac
+        start = np.log([frac * (2 * abs(l) - t2), t2, frac * 2 * (k_ev - need / (2 * t2))])
+        res = minimize(objective, start, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14,
+                                                                        "maxiter": 4000})
+        for cand in (res.x, start):
+            if np.isfinite(objective(cand)) and (best is None or objective(cand) < objective(best)):
+                best = cand
+    theta = np.exp(best)
+    lp, kp, beta, kap = constants(theta)
+    return {**out, "premise": True,
+            "reason": f"l < 0 and lambda_max sigma^2 = {need:.6g} < 4 |l| k_ev = {4 * abs(l) * k_ev:.6g} (R9)",
+            "theta": theta.tolist(), "l": float(lp), "k_ev": float(kp), "beta": float(beta), "kappa": float(kap),
+            "bounds": _ultimate(kap, beta, m_low)}
+
+
+def _ultimate(kappa, beta, m_low):
+    """The ultimate bounds (58), (60)-(62) and Theorem 1's delta for ``kappa``, ``beta``."""
+    return {"V3": float(kappa / beta), "e_cc": float(np.sqrt(2 * kappa / beta)), "e2": float(np.sqrt(2 * kappa / beta)),
+            "e_v": float(np.sqrt(2 * kappa / (beta * m_low))), "delta_theorem": float(np.sqrt(kappa / beta))}
 
 
 def _disturbance_bound(scenario, l, m_bar, kappa):
