@@ -354,10 +354,10 @@ class FleetStep:
         # V3's jumps: K with this step's held inputs and with the last step's, at x_k
         gains = ca.DM(self.scenario.gains_vector())
         refs_old = ca.reshape(z[S["refs_prev"]], 9, n) if self.distributed else refs
-        make = lambda v: lyapunov_jumps.kinetic(v, not self.distributed)  # noqa: E731
-        K_new, Kd_new = self._group_apply(make, [X, Force, C, refs, att, self.offsets, gains])
-        K_old, Kd_old = self._group_apply(make, [X, six("force_prev"), ca.reshape(z[S["c_prev"]], 3, n), refs_old,
-                                                 att, self.offsets, gains])
+        make = lambda v: lyapunov_jumps.kinetic_pair(v, not self.distributed)  # noqa: E731
+        K_new, Kd_new, K_old, Kd_old = self._group_apply(
+            make, [X, Force, C, refs, six("force_prev"), ca.reshape(z[S["c_prev"]], 3, n), refs_old, att,
+                   self.offsets, gains])
         changed = ca.mmax(ca.vec(C) != z[S["c_prev"]])
         if self.distributed:
             changed = ca.fmax(changed, ca.mmax(ca.vec(refs) != z[S["refs_prev"]]))

@@ -29,7 +29,7 @@ import numpy as np
 from .control_law import virtual_control
 from .kinematics import J
 
-__all__ = ["kinetic", "account", "section", "STATE", "NEGLIGIBLE"]
+__all__ = ["kinetic", "kinetic_pair", "account", "section", "STATE", "NEGLIGIBLE"]
 
 #: The accounting's state in the fleet step, in order: the previous step's
 #: K_dot (at its own inputs) and V1 + V2, V3 at the first and the latest
@@ -63,6 +63,20 @@ def kinetic(vehicle, reference_moves):
     rates = ca.vertcat(x_dot, att[3:9]) if not reference_moves else ca.vertcat(x_dot, ref[3:9], att[3:9])
     K_dot = ca.jtimes(K, moving, rates)
     return ca.Function("agent_kinetic", [x, force, c, ref, att, d, gains], [K, K_dot])
+
+
+def kinetic_pair(vehicle, reference_moves):
+    """`kinetic` at one state with two sets of held inputs, as one Function
+    with the common subexpressions shared (``ca.cse``: the rotation, the
+    plant's ``C``, ``D``, ``g``; 650 instructions instead of 2 x 520):
+    ``(x_i, force_new, c_new, ref_new, force_old, c_old, ref_old, att, d_i, gains)
+    -> (K_new, K_new_dot, K_old, K_old_dot)``."""
+    k = kinetic(vehicle, reference_moves)
+    x, att, d, gains = ca.SX.sym("x", 12), ca.SX.sym("att", 9), ca.SX.sym("d", 3), ca.SX.sym("gains", 6)
+    new = [ca.SX.sym(s, m) for s, m in (("force_new", 6), ("c_new", 3), ("ref_new", 9))]
+    old = [ca.SX.sym(s, m) for s, m in (("force_old", 6), ("c_old", 3), ("ref_old", 9))]
+    outs = [*k(x, *new, att, d, gains), *k(x, *old, att, d, gains)]
+    return ca.Function("agent_kinetic_pair", [x, *new, *old, att, d, gains], ca.cse(outs))
 
 
 def account(dt):

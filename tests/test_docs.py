@@ -15,7 +15,13 @@ def test_the_readme_has_a_python_example():
     assert any(doc == "README.md" for doc, _, _ in BLOCKS)
 
 
-@pytest.mark.parametrize("doc,k,code", BLOCKS, ids=[f"{d}[{k}]" for d, k, _ in BLOCKS])
+def _marks(code):
+    # the example that writes a whole report (simulation, verification, 13 sweep runs) takes about
+    # 40 s: slow; the fast suite has the report's own tests (tests/test_report.py)
+    return pytest.mark.slow if "app.report(" in code else ()
+
+
+@pytest.mark.parametrize("doc,k,code", [pytest.param(d, k, c, marks=_marks(c), id=f"{d}[{k}]") for d, k, c in BLOCKS])
 def test_example_runs(tmp_path, monkeypatch, capsys, doc, k, code):
     monkeypatch.chdir(tmp_path)
     exec(compile(code, f"{doc} block {k}", "exec"), {"__name__": "__example__"})

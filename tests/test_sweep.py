@@ -200,6 +200,7 @@ def test_a_sweep_survives_a_worker_killed_mid_point(cluster, tmp_path):
     assert len(rows) == 6 and len({r["key"] for r in rows}) == 6 and all(r["status"] == "ok" for r in rows)
 
 
+@pytest.mark.slow  # 22 s; the fast suite has the resume logic on files (test_files_resume_...)
 @needs_cc
 def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path):
     out = tmp_path / "sweep"

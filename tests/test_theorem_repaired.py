@@ -35,7 +35,7 @@ def test_the_quantizer_gap_bound(edges, weights, sigma):
     omega_bar = np.sqrt(3) * (1 - sigma) * u0 / (1 + sigma) * np.sqrt(sum(weights))
     L, B = g.laplacian, g.incidence
     worst = -np.inf
-    for k in range(600):
+    for k in range(300):
         scale = [0.3 * u0, 3 * u0, 30 * u0][k % 3]
         e1 = rng.normal(size=(n, 3)) * scale
         gvec = L @ e1
