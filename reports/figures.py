@@ -191,31 +191,41 @@ def v3_jumps_figure(data, jumps, path):
 
 def load_figure(rows, comm, path):
     """Steady-state accuracy against bits per second per link across the
-    sigma sweep: periodic and send-on-change, with the float baseline and an
-    acoustic modem's rate for scale."""
+    sigma sweep, periodic and send-on-change, with the float baselines and an
+    acoustic modem's rate for scale; below, the bit rates against sigma."""
     from auvsym.load import ACOUSTIC_MODEM_BPS
     ok = [r for r in rows if r.get("bits_periodic_per_link") and r.get("steady_position_error") is not None]
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6.4, 6.6))
+    sig = np.array([r["sigma"] for r in ok], dtype=float)
+    y = np.array([r["steady_position_error"] for r in ok], dtype=float)
     for key, mark, label in (("bits_periodic_per_link", "o-", "periodic"),
                              ("bits_on_change_per_link", "s--", "send-on-change")):
-        x = np.array([r[key] for r in ok], dtype=float)
-        y = np.array([r["steady_position_error"] for r in ok], dtype=float)
-        ax.loglog(np.maximum(x, 1e-3), y, mark, label=f"{label}, one point per sigma")
-        if label == "periodic":
-            for r, xi, yi in zip(ok, x, y):
-                ax.annotate(f"{r['sigma']:g}", (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    ax.axvline(comm["float64_bits_per_s"], color="k", lw=1, label="unquantized, float64 every period")
-    ax.axvline(comm["float32_bits_per_s"], color="k", ls=":", lw=1, label="unquantized, float32 every period")
-    ax.axvline(ACOUSTIC_MODEM_BPS, color=COLORS[2], ls="-.", lw=1, label="acoustic modem, 5 kbit/s")
-    _axes(ax, "bits per second per link (mean over the links)", "steady-state max |e1i| (m)",
-          "what the measurement quantizer costs and buys")
-    _save(fig, path)
-    return ("Steady-state position error against the bit rate one link needs, for every sigma of the sweep "
-            "(labels), when each period's message is sent (periodic) and when only changed messages are "
+        x = np.maximum(np.array([r[key] for r in ok], dtype=float), 1e-3)
+        ax.plot(x, y, mark, label=f"{label}, one point per sigma")
+        ax2.semilogy(sig, x, mark, label=label)
+    for a in (ax, ax2):
+        line = a.axvline if a is ax else a.axhline
+        line(comm["float64_bits_per_s"], color="k", lw=1, label="unquantized, float64 every period")
+        line(comm["float32_bits_per_s"], color="k", ls=":", lw=1, label="unquantized, float32 every period")
+        line(ACOUSTIC_MODEM_BPS, color=COLORS[2], ls="-.", lw=1, label="acoustic modem, 5 kbit/s")
+        a.grid(alpha=0.3, which="both")
+    ax.set_xscale("log")
+    top = float(np.nanmax(y)) if y.size else 0.0
+    ax.set_ylim(0, 1.15 * top if top > 0 else 1)  # from zero: small variations should look small
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+    ax.set_xlabel("bits per second per link (mean over the links)")
+    ax.set_ylabel("steady-state max |e1i| (m)")
+    ax.set_title("what the measurement quantizer costs and buys")
+    ax2.set_xlabel("sigma (-)")
+    ax2.set_ylabel("bits per second per link")
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="lower center", ncol=2)
+    _save(fig, path, rect=(0, 0.09, 1, 1))
+    return ("Top: steady-state position error against the bit rate one link needs, one point per sigma of the "
+            "sweep, when each period's message is sent (periodic) and when only changed messages are "
             "(send-on-change); each component coded as sign, zero and level index over the levels the link "
-            "produced. The vertical lines are the unquantized baselines (three floats every control period) "
-            "and, for scale, a 5 kbit/s acoustic modem. Look at which policy fits under the modem's line, "
-            "and what accuracy each sigma costs.")
+            "produced. Bottom: the same bit rates against sigma. The lines are the unquantized baselines (three "
+            "floats every control period) and, for scale, a 5 kbit/s acoustic modem. Look at which policy fits "
+            "under the modem's line, and what accuracy each sigma costs.")
 
 
 def force_figure(scenario, data, path):
