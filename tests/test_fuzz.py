@@ -23,8 +23,8 @@ DATA = Path(__file__).parents[1] / "auvsym" / "data"
 SOURCES = {"paper": (DATA / "scenarios" / "paper.toml").read_text(),
            "paper-admissible": (DATA / "scenarios" / "paper-admissible.toml").read_text()}
 VEHICLE = (DATA / "vehicles" / "remus100.toml").read_text()
-FAST_SEEDS = range(240)
-SLOW_SEEDS = range(240, 1240)
+FAST_SEEDS = range(180)  # about 16 s in the fast suite; the slow one runs 1 060 more
+SLOW_SEEDS = range(180, 1240)
 
 _NUMBER = re.compile(r"(?<![\w.\"])-?\d+(?:\.\d+)?(?:e-?\d+)?(?![\w\"])")
 _STRING = re.compile(r'"[^"\n]*"')
