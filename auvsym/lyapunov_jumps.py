@@ -19,7 +19,7 @@ the change of the continuous ``V1 + V2`` plus the trapezoidal integral of
 of the accounting: a jump missed, or a wrong derivative, leaves a residual
 above the trapezoid's ``O(dt^2)``.
 
-`kinetic` and `account` are the per-step parts (`auvsym.fleet_step`);
+`kinetic_pair` and `account` are the per-step parts (`auvsym.fleet_step`);
 `section` the ``v3_jumps`` part of ``summary.json``.
 """
 
@@ -29,7 +29,7 @@ import numpy as np
 from .control_law import virtual_control
 from .kinematics import J
 
-__all__ = ["kinetic", "kinetic_pair", "account", "section", "STATE", "NEGLIGIBLE"]
+__all__ = ["kinetic", "kinetic_pair", "account", "initial_state", "section", "STATE", "NEGLIGIBLE"]
 
 #: The accounting's state in the fleet step, in order: the previous step's
 #: K_dot (at its own inputs) and V1 + V2, V3 at the first and the latest
