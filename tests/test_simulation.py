@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -177,3 +178,19 @@ def test_distributed_observers_in_the_loop(c_controllers):
     # the fleet still converges, later than with the exact reference
     assert r.summary.final.formation_error_max < 0.05
     assert r.summary.final.position_error_max > exact.summary.final.position_error_max
+
+
+def test_cli_text_shows_the_load_and_the_jumps_and_docs_name_every_key(tmp_path, capsys):
+    """The text output carries the load and V3's jumps (issue 16); every key
+    of ``summary.json`` is documented in docs/summary.md."""
+    out = tmp_path / "sim"
+    assert main(["simulate", "paper", "--duration", "0.05", "--controller", "casadi", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "bits per link (4 links" in text and "send-on-change" in text and "float64 1.92 Mbit/s" in text
+    assert "longest hold" in text and "V3 jumps: V3 went from" in text
+    summary = json.loads((out / "summary.json").read_text())
+    doc = (Path(__file__).parents[1] / "docs" / "summary.md").read_text()
+    keys = set(summary) | {f"{k}" for section in ("communication", "actuation", "v3_jumps") for k in summary[section]}
+    keys |= set(summary["communication"]["per_link"][0])
+    missing = sorted(k for k in keys if f"`{k}`" not in doc)
+    assert not missing, missing
