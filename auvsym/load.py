@@ -109,7 +109,8 @@ def communication(edges, counts, smallest, largest, steps, dt, sigma=None, u0=No
         The directed links, agent i receiving from neighbour j (0-based).
     counts, smallest, largest : arrays (m,)
         The final `edge_update` counters; None without the logarithmic
-        quantizer (then only the float baselines are given).
+        quantizer (then only the float baselines are given). A fleet without
+        links has an empty ``per_link`` and no means.
     steps : int
         Periods run.
     dt : float
@@ -171,6 +172,8 @@ def describe(comm, act):
         lines.append(f"bits per link ({comm['links']} links, control rate {comm['control_rate_hz']:g} Hz): periodic "
                      f"{_bps(p['mean'])} mean / {_bps(p['max'])} max, send-on-change {_bps(c['mean'])} mean / "
                      f"{_bps(c['max'])} max; unquantized {floats}")
+    elif comm["quantized"]:
+        lines.append(f"bits per link: no links (a fleet of one); unquantized it would be {floats}")
     else:
         lines.append(f"bits per link ({comm['links']} links): unquantized measurements, {floats}")
     un = np.mean(act["unquantized_changes_per_s"], axis=0)

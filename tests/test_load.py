@@ -112,3 +112,14 @@ def test_run_reports_the_load(tmp_path):
     assert all(0 < h <= s.duration for row in act["longest_hold_s"] for h in row)
     lines = load.describe(comm, act)
     assert "send-on-change" in lines[0] and "longest hold" in lines[1]
+
+
+def test_a_fleet_of_one_has_no_links():
+    from auvsym.graph import Graph
+    sc = load_scenario("paper")
+    solo = sc.with_changes(agents=sc.agents[:1], graph=Graph.from_edges(1, [], []))
+    s = app.simulate(solo, duration=0.02).summary
+    assert s.communication["quantized"] and s.communication["per_link"] == [] and s.communication["links"] == 0
+    assert s.communication["periodic_bits_per_s"] is None
+    assert "no links" in load.describe(s.communication, s.actuation)[0]
+    assert s.v3_jumps["jumps"] == 0 and s.v3_jumps["jump_change"] == 0  # no consensus, nothing jumps
