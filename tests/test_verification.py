@@ -597,7 +597,7 @@ def test_no_false_alarm_for_any_sigma_on_several_graphs(tmp_path, graph, sigma):
 @pytest.mark.parametrize("graph", ["ring4", "star5", "path4", "weighted4"])
 @pytest.mark.parametrize("sigma", [0.05, 0.3, 0.9])
 def test_no_false_alarm_under_falsification(tmp_path, graph, sigma):
-    led = app.verify(graph_scenario(tmp_path, graph, sigma), samples=2000)
+    led = app.verify(graph_scenario(tmp_path, graph, sigma))  # the default budget: 10 000 samples, 8 starts
     premise = led.theorem.repaired["premise"]
     holding = ALWAYS + (("eq54-repaired",) if premise else ())
     assert {cid: led[cid].verdict for cid in holding} == dict.fromkeys(holding, "holds")
