@@ -33,7 +33,9 @@ import math
 import casadi as ca
 import numpy as np
 
-__all__ = ["component_bits", "level_index", "edge_update", "channel_update", "communication", "actuation",
+from .quantizers import log_level_index
+
+__all__ = ["component_bits", "edge_update", "channel_update", "communication", "actuation",
            "describe", "FLOAT_BITS", "ACOUSTIC_MODEM_BPS"]
 
 #: Bits of the unquantized baselines: IEEE 754 single and double.
@@ -42,12 +44,6 @@ FLOAT_BITS = {"float32": 32, "float64": 64}
 #: fastest PSK packets burst at about 5000 bit/s of its 80-5400 bit/s range
 #: (acomms.whoi.edu/micro-modem; Freitag et al., Proc. IEEE OCEANS 2005).
 ACOUSTIC_MODEM_BPS = 5000.0
-
-
-def level_index(value, sigma, u0):
-    """The index ``l >= 1`` of a nonzero level ``u_l = u0 rho1^(1 - l)`` of eq. (7)."""
-    rho1 = (1 - sigma) / (1 + sigma)
-    return 1 + int(round(math.log(abs(value) / u0) / math.log(1 / rho1)))
 
 
 def component_bits(lo, hi):
@@ -129,8 +125,8 @@ def communication(edges, counts, smallest, largest, steps, dt, sigma=None, u0=No
                 "on_change_bits_per_s": None}
     per_link = []
     for (i, j, _), n_changes, lo_v, hi_v in zip(edges, counts, smallest, largest):
-        lo = level_index(lo_v, sigma, u0) if np.isfinite(lo_v) else None
-        hi = level_index(hi_v, sigma, u0) if lo is not None else None
+        lo = log_level_index(lo_v, sigma, u0) if np.isfinite(lo_v) else None
+        hi = log_level_index(hi_v, sigma, u0) if lo is not None else None
         b = component_bits(lo, hi)
         per_link.append({"from": j + 1, "to": i + 1, "levels": None if lo is None else [lo, hi],
                          "bits_per_message": 3 * b, "messages_on_change": int(n_changes),

@@ -27,7 +27,6 @@ import casadi as ca
 import numpy as np
 
 from .control_law import virtual_control
-from .kinematics import J
 
 __all__ = ["kinetic", "kinetic_pair", "account", "initial_state", "section", "STATE", "NEGLIGIBLE"]
 
@@ -58,10 +57,10 @@ def kinetic(vehicle, reference_moves):
     _, _, alpha = virtual_control(eta, c, ref, att, d, gains)
     e_v = nu - alpha
     K = 0.5 * ca.dot(e_v, ca.mtimes(ca.DM(vehicle.M), e_v))
-    x_dot = ca.vertcat(ca.mtimes(J(eta), nu), vehicle.nu_dot(eta, nu, force))
-    moving = ca.vertcat(x, att[0:6]) if not reference_moves else ca.vertcat(x, ref[0:6], att[0:6])
-    rates = ca.vertcat(x_dot, att[3:9]) if not reference_moves else ca.vertcat(x_dot, ref[3:9], att[3:9])
-    K_dot = ca.jtimes(K, moving, rates)
+    # what moves along the flow, with its rate: the state, the reference (unless held), the attitude reference
+    moving = ([(x, ca.vertcat(*vehicle.functions["dynamics"](eta, nu, force)))]
+              + ([(ref[0:6], ref[3:9])] if reference_moves else []) + [(att[0:6], att[3:9])])
+    K_dot = ca.jtimes(K, ca.vertcat(*[v for v, _ in moving]), ca.vertcat(*[r for _, r in moving]))
     return ca.Function("agent_kinetic", [x, force, c, ref, att, d, gains], [K, K_dot])
 
 

@@ -19,7 +19,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-__all__ = ["log_quantize", "log_levels", "hysteresis_step", "hysteresis_branches",
+__all__ = ["log_quantize", "log_levels", "log_level_index", "hysteresis_step", "hysteresis_branches",
            "hysteresis_levels",
            "hysteresis_literal", "numeric_log_quantize", "numeric_hysteresis"]
 
@@ -71,6 +71,12 @@ def log_levels(sigma, u0, upto):
     while levels[-1] / rho1 / (1 + sigma) <= upto:
         levels.append(levels[-1] / rho1)
     return np.array(levels)
+
+
+def log_level_index(value, sigma, u0):
+    """The index ``j >= 1`` of a nonzero output ``u_j = u0 rho1^(1 - j)`` of eq. (7)."""
+    rho1 = (1 - sigma) / (1 + sigma)
+    return 1 + int(round(np.log(abs(value) / u0) / np.log(1 / rho1)))
 
 
 # ----- hysteresis quantizer, eq. (9) as a state machine ---------------------

@@ -171,7 +171,7 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
 def _sections(scenario, step, acc, steps):
     """The ``communication``, ``actuation`` and ``v3_jumps`` sections."""
     n = scenario.n
-    quantized = scenario.measurement.kind == "logarithmic"
+    quantized = step.loop.quantized
     links = (acc["msg_count"], acc["msg_min"], acc["msg_max"]) if quantized else (None, None, None)
     comm = load.communication(step.edges, *links, steps, step.dt, scenario.sigma if quantized else None,
                               scenario.measurement.u0 if quantized else None)

@@ -181,7 +181,7 @@ def render(report, figure_paths):
     parts.append("<h2 id='load'>What quantization buys: bits on the links, changes at the actuators</h2>")
     parts.append("<ul>" + "".join(f"<li>{_e(line)}</li>" for line in r["load"]) + "</ul>")
     comm, act = sim["communication"], sim["actuation"]
-    parts.append(_kv({k: v for k, v in _flat({k: v for k, v in comm.items() if k != "per_link"})}))
+    parts.append(_kv(dict(_flat({k: v for k, v in comm.items() if k != "per_link"}))))
     if comm["per_link"]:
         parts.append(_table(["link", "levels used", "bits per message", "messages (send-on-change)",
                              "periodic (bit/s)", "send-on-change (bit/s)"],

@@ -60,7 +60,7 @@ def test_premise_is_R9_and_the_constants_are_weaker_than_the_paper():
     for k_ev, holds in ((0.41, True), (0.39, False)):
         s2 = sc.with_values({"gains.k_ev": k_ev})
         t2 = theorem1(s2)
-        assert repaired_constants(s2, t2.l, t2.kappa, t2.m_bar, t2.m_low, t2.lambda_2, t2.lambda_max)["premise"] \
+        assert repaired_constants(s2, t2.l, t2.beta, t2.kappa, t2.m_bar, t2.m_low, t2.lambda_max)["premise"] \
             is holds
     # no premise without (28); no gap without the log quantizer
     assert theorem1(load_scenario("paper")).repaired["premise"] is False

@@ -136,7 +136,7 @@ class FleetLyapunov:
                                                                                                 + ca.fabs(hi)))
         scale54 = terms54 + th.beta * V3 + th.kappa
         rep = th.repaired
-        if rep is not None and rep["premise"]:
+        if rep["premise"]:
             rhs54r, scale54r = -rep["beta"] * V3 + rep["kappa"], terms54 + rep["beta"] * V3 + rep["kappa"]
         else:
             rhs54r = scale54r = ca.SX(0)

@@ -112,10 +112,10 @@ def theorem1(scenario, beta=None, kappa=None):
                     delta=delta, l=l, m_bar=m_bar, m_low=m_low, beta=beta, kappa=kappa,
                     kappa_statement=kappa_stmt, applicable=applicable, reason=reason,
                     bounds=bounds, disturbance=disturbance,
-                    repaired=repaired_constants(scenario, l, kappa, m_bar, m_low, lam2, lmax))
+                    repaired=repaired_constants(scenario, l, beta, kappa, m_bar, m_low, lmax))
 
 
-def repaired_constants(scenario, l, kappa, m_bar, m_low, lam2, lmax):
+def repaired_constants(scenario, l, beta, kappa, m_bar, m_low, lmax):
     """The repaired Theorem 1 (docs/theorem1-repaired.md, step by step).
 
     With ``omega = (1 - sigma) u0 / (1 + sigma)`` (the log quantizer's error
@@ -154,7 +154,6 @@ def repaired_constants(scenario, l, kappa, m_bar, m_low, lam2, lmax):
     if not l < 0:
         return {**out, "premise": False, "reason": f"l = {l:.6g} >= 0: eq. (28) fails, and with it (R9)"}
     if not quantized:
-        beta = min(2 * abs(l), 2 * k_e2, 2 * k_ev / m_bar)
         return {**out, "premise": True, "reason": "unquantized measurements: no gap, the paper's constants",
                 "l": l, "k_ev": k_ev, "beta": beta, "kappa": kappa, "bounds": _ultimate(kappa, beta, m_low)}
     need = lmax * sigma ** 2
@@ -178,18 +177,12 @@ def repaired_constants(scenario, l, kappa, m_bar, m_low, lam2, lmax):
         return np.inf if c is None else c[3] / c[2]
 
     # starts: theta_2 at the geometric middle of its interval (need / (2 k_ev), 2 |l|), the others a
-    # fraction of what is left of |l| and of k_ev
-    lo2, hi2 = need / (2 * k_ev), 2 * abs(l)
-    best = None
-    for frac in (0.5, 0.1, 0.01):
-        t2 = np.sqrt(lo2 * hi2) if lo2 > 0 else hi2 * frac
-        start = np.log([frac * (2 * abs(l) - t2), t2, frac * 2 * (k_ev - need / (2 * t2))])
-        res = minimize(objective, start, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14,
-                                                                        "maxiter": 4000})
-        for cand in (res.x, start):
-            if np.isfinite(objective(cand)) and (best is None or objective(cand) < objective(best)):
-                best = cand
-    theta = np.exp(best)
+    # fraction of what is left of |l| and of k_ev; each start is feasible, so the best is finite
+    t2 = np.sqrt(need / (2 * k_ev) * 2 * abs(l))
+    starts = [np.log([frac * (2 * abs(l) - t2), t2, frac * 2 * (k_ev - need / (2 * t2))]) for frac in (0.5, 0.1, 0.01)]
+    ends = [minimize(objective, s, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 4000}).x
+            for s in starts]
+    theta = np.exp(min(starts + ends, key=objective))
     lp, kp, beta, kap = constants(theta)
     return {**out, "premise": True,
             "reason": f"l < 0 and lambda_max sigma^2 = {need:.6g} < 4 |l| k_ev = {4 * abs(l) * k_ev:.6g} (R9)",
