@@ -34,7 +34,7 @@ from .errors import AuvsymError
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
 from . import load, lyapunov_jumps
 from .observers import ObserverNetwork
-from .quantizers import hysteresis_step
+from .quantizers import hysteresis_hold, hysteresis_step, hysteresis_update
 from .summary import METRICS
 from .toolchain import compile_function, compiler_available
 
@@ -449,16 +449,33 @@ class MappedFleetStep(FleetStep):
         return ca.Function("edge", [ei, ej, w, di, dj, a], [a * sent, rate, sent])
 
     def _actuation(self):
-        """``actuation(tau_i, q_prev_i, wf_i, peak_i, sw_i) -> (force_i, q_i, peak_i, sw_i)``."""
+        """``actuation(tau_i, q_prev_i, wf_i, peak_i, sw_i) -> (force_i, q_i, peak_i, sw_i)``.
+
+        Under the hysteresis quantizer a new level is computed only on the
+        channels that leave their band (`auvsym.quantizers.hysteresis_update`,
+        a conditional mapped over the channels); the output is
+        `hysteresis_step`'s, bit for bit."""
         sc = self.scenario
         tau, q_prev, wf, peak, sw = (ca.SX.sym(s, 6) for s in ("tau", "q_prev", "wf", "peak", "sw"))
         inp = sc.input
-        q = hysteresis_step(tau, q_prev, inp.delta, inp.u_min) if inp.kind == "hysteresis" else tau
+        if inp.kind == "hysteresis":
+            hold = ca.Function("hysteresis_hold", [tau, q_prev], list(hysteresis_hold(tau, q_prev, inp.delta, inp.u_min)))
+            mag = ca.SX.sym("magnitude", 6)
+            q, post_in = ca.sign(tau) * mag, [tau, mag, q_prev, wf, peak, sw]
+        else:
+            q, post_in = tau, [tau, q_prev, wf, peak, sw]
         force = q + wf
         if sc.disturbance is not None:
             force = force + ca.DM(sc.disturbance.force)
-        return ca.Function("actuation", [tau, q_prev, wf, peak, sw],
-                           [force, q, ca.fmax(peak, ca.fabs(tau)), sw + (q != q_prev)])
+        post = ca.Function("actuation", post_in, [force, q, ca.fmax(peak, ca.fabs(tau)), sw + (q != q_prev)])
+        if inp.kind != "hysteresis":
+            return post
+        Tau, Q_prev, Wf, Peak, Sw = (ca.MX.sym(s, 6) for s in ("tau", "q_prev", "wf", "peak", "sw"))
+        leaving, up, a, w = hold(Tau, Q_prev)
+        update = hysteresis_update(inp.delta, inp.u_min).map(6, "serial")
+        row = lambda v: ca.reshape(v, 1, 6)  # noqa: E731
+        magnitude = ca.reshape(update(row(leaving), row(a), row(up), row(w)), 6, 1)
+        return ca.Function("actuation_lazy", [Tau, Q_prev, Wf, Peak, Sw], post(Tau, magnitude, Q_prev, Wf, Peak, Sw))
 
     def _agent_plant(self, vehicle):
         """One agent's plant over one period: ``plant(x_i, force_i) -> x_i_next``."""

@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["log_quantize", "log_levels", "log_level_index", "hysteresis_step", "hysteresis_branches",
-           "hysteresis_levels",
+           "hysteresis_levels", "hysteresis_hold", "hysteresis_update",
            "hysteresis_literal", "numeric_log_quantize", "numeric_hysteresis"]
 
 
@@ -135,19 +135,50 @@ def hysteresis_step(u, q_prev, delta, u_min):
     Lemma 1 (eqs. 10-11) follows from the band rule: ``|q - u| <= delta |u|``
     whenever ``q != 0``, and ``q = 0`` only while ``|u| < u_min``.
     """
+    leaving, up, a, w = hysteresis_hold(u, q_prev, delta, u_min)
+    return ca.sign(u) * ca.if_else(leaving, _hysteresis_level(a, up, delta, u_min), w)
+
+
+def hysteresis_hold(u, q_prev, delta, u_min):
+    """``(leaving, leaving_up, |u|, w)`` of `hysteresis_step`: whether ``|u|``
+    left the band of the current output, upward, and the magnitude ``w`` of
+    the output to hold (0 after a sign change). No transcendental."""
     a = ca.fabs(u)
     w = ca.if_else(q_prev * u > 0, ca.fabs(q_prev), 0)   # a sign change passes through 0
     leaving_up = ca.if_else(w > 0, a > w / (1 - delta), a >= u_min)
     leaving_down = ca.logic_and(w > 0, a <= w / (1 + delta))
-    # the level index first, then one level value: of the two candidates only
-    # the one the state machine takes is evaluated (two exp instead of four;
-    # the same arithmetic as `_band_levels` on the level taken, bit for bit)
+    return ca.logic_or(leaving_up, leaving_down), leaving_up, a, w
+
+
+def _hysteresis_level(a, leaving_up, delta, u_min):
+    """The magnitude of the output taken on leaving a band: the lowest level
+    whose band contains ``a`` (upward), else the highest. The level index
+    first, then one level value: of the two candidates only the one taken is
+    evaluated (two exp instead of four; the same arithmetic as `_band_levels`
+    on the level taken, bit for bit)."""
     ln_r, k_up, k_dn = _band_indices(a, delta, u_min)
-    leaving = ca.if_else(leaving_up, k_up, k_dn)
-    k = _fix_level(leaving, a, delta, u_min, ln_r)
+    k = _fix_level(ca.if_else(leaving_up, k_up, k_dn), a, delta, u_min, ln_r)
     k = ca.if_else(leaving_up, ca.if_else(a < u_min, 0, k), ca.if_else(a <= u_min / (1 + delta), 0, k))
-    new = ca.if_else(ca.logic_or(leaving_up, leaving_down), _level_value(k, delta, u_min, ln_r), w)
-    return ca.sign(u) * new
+    return _level_value(k, delta, u_min, ln_r)
+
+
+@functools.lru_cache(maxsize=None)
+def hysteresis_update(delta, u_min):
+    """The output magnitude of `hysteresis_step` for one channel, computed
+    only when the input leaves its band: a CasADi conditional Function
+    ``update(leaving, a, leaving_up, w) -> magnitude`` on the outputs of
+    `hysteresis_hold` (in generated C an ``if``).
+
+    The band test costs no transcendental; a new level costs a ``log`` and
+    an ``exp`` or two, and most steps hold (on `paper`, 88 % of the
+    channel-steps). ``sign(u)`` times the result is `hysteresis_step`'s
+    output, bit for bit: whichever branch runs does its arithmetic.
+    """
+    a, up, w = ca.SX.sym("a"), ca.SX.sym("leaving_up"), ca.SX.sym("w")
+    level = ca.Function("hysteresis_level", [a, up, w], [_hysteresis_level(a, up, delta, u_min)],
+                        ["a", "leaving_up", "w"], ["level"])
+    hold = ca.Function("hysteresis_held", [a, up, w], [w], ["a", "leaving_up", "w"], ["level"])
+    return ca.Function.if_else("hysteresis_update", level, hold)
 
 
 def hysteresis_branches(u, delta, u_min):

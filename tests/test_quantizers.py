@@ -134,6 +134,31 @@ def test_hysteresis_branches_bracket_the_state_machine(delta, u_min):
 
 
 @pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_lazy_hysteresis_update_equals_the_step_bit_for_bit(delta, u_min):
+    # the simulation's form (band test, then a new level only on leaving)
+    # against hysteresis_step, run side by side through random walks and
+    # every band edge u_i/(1 -+ delta) and u_i (1 + delta)/(1 -+ delta)
+    # exactly, one ulp either side, from below and from above
+    import casadi as ca
+    from auvsym.quantizers import hysteresis_hold, hysteresis_step, hysteresis_update
+    u, q = ca.SX.sym("u"), ca.SX.sym("q")
+    leaving, up, a, w = hysteresis_hold(u, q, delta, u_min)
+    U, Q = ca.MX.sym("u"), ca.MX.sym("q")
+    hold = ca.Function("hold", [u, q], [leaving, up, a, w, ca.sign(u)])
+    lv, lu, am, wm, sg = hold(U, Q)
+    lazy = ca.Function("lazy", [Q, U], [sg * hysteresis_update(delta, u_min)(lv, am, lu, wm)])
+    eager = ca.Function("eager", [q, u], [hysteresis_step(u, q, delta, u_min)])
+    levels = hysteresis_levels(delta, u_min, 1e3 * u_min)
+    edges = np.r_[u_min, levels / (1 - delta), levels / (1 + delta)]
+    edges = np.r_[edges, np.nextafter(edges, 0), np.nextafter(edges, np.inf)]
+    sweep = np.r_[np.sort(edges), np.sort(edges)[::-1], -np.sort(edges), 0.0]
+    x = np.r_[sweep, random_input(np.random.default_rng(11), 20_000, u_min)]
+    q_lazy, q_eager = (np.array(f.mapaccum(x.size)(0.0, x[None, :])).ravel() for f in (lazy, eager))
+    assert np.array_equal(q_lazy, q_eager)
+    assert np.count_nonzero(np.diff(q_eager)) > 100  # the walk does leave bands
+
+
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
 def test_hysteresis_holds_inside_band(delta, u_min):
     # from level u_2 (reached by an input just above u_2: the band of
     # u_1(1+delta) ends at u_2 inclusive), any |u| in its band keeps it
