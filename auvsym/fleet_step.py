@@ -14,7 +14,11 @@ At each control step ``t_k = k dt`` (zero-order hold):
 5. the distributed observers, if used, take one Euler step of (19)-(22).
 
 `MappedFleetStep` assembles the step from per-agent and per-edge Functions
-under ``map`` (its code does not grow with the fleet; what `simulate` runs);
+under ``map`` (its code does not grow with the fleet; what `simulate` runs),
+in two parts: the dynamics (1-5, which the next state depends on) and the
+ledger (the Lyapunov functions, metrics, load counters, V3's accounting and
+the records, which read the dynamics' output and feed nothing back), so that
+a run can put them on two cores;
 `FleetStep` builds it as one expression of the fleet (the reference the
 mapped step is tested against). Running the
 ``mapaccum`` chunks is `auvsym.simulation`'s job.
@@ -36,7 +40,7 @@ from . import load, lyapunov_jumps
 from .observers import ObserverNetwork
 from .quantizers import hysteresis_hold, hysteresis_step, hysteresis_update
 from .summary import METRICS
-from .toolchain import compile_function, compiler_available
+from .toolchain import compile_function, compile_functions, compiler_available
 
 __all__ = ["FleetStep", "MappedFleetStep", "SANITY", "PAIRWISE_MAX", "block_length"]
 
@@ -167,7 +171,7 @@ class FleetStep:
         states = self.loop.split(xz)
         flags = [out_of_bounds(x_i, tau_i, ca.norm_2(e)) for x_i, tau_i, e in
                  zip(per_agent(xz, 12, n), taus, per_agent(e1_z, 3, n))]
-        ledger, extra = self._ledgers(z, ca.reshape(xz, 12, n), ca.reshape(c_all, 3, n), ca.reshape(refs_all, 9, n),
+        ledger, extra = self._ledgers(lambda name: z[S[name]], ca.reshape(xz, 12, n), ca.reshape(c_all, 3, n), ca.reshape(refs_all, 9, n),
                                       att_z, ca.reshape(force_z, 6, n), ca.reshape(ca.vertcat(*taus), 6, n),
                                       ca.reshape(q_z, 6, n), ca.reshape(sent, 3, self.n_edges),
                                       scalars[0] + scalars[1])
@@ -311,21 +315,12 @@ class FleetStep:
         computes and copies the records it keeps, not one per step. Compiled
         in "chunk" mode (when `compiled`); otherwise run by CasADi.
         """
-        step, state = self.step_function(), self.state_step_function()
-        z, wb = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw * length)
-        W = ca.reshape(wb, self.nw, length)
-        z_end, rec = step(z, W[:, 0])
-        if length > 1:
-            z_end = _outputs(_chain(state, length - 1, "fleet_block_steps")(z_end, W[:, 1:]))[0]
-        block = ca.Function("fleet_block", [z, wb], [z_end, rec])
-        Z, Wc = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw, blocks * length)
-        z_end, recs = _chain(block, blocks, "fleet_blocks")(Z, ca.reshape(Wc, self.nw * length, blocks))
-        f = ca.Function(f"fleet_chunk_{blocks}x{length}", [Z, Wc], [z_end, recs])
+        f = _blocks(self.step_function(), self.state_step_function(), self.nw, blocks, length, "fleet_chunk")
         if self.jit == "chunk" and compiled:
             return compile_function(f, self._jit_dir(), self.libraries)
         return f
 
-    def _ledgers(self, z, X, C, refs, att, Force, Tau, Q, sent, v12):
+    def _ledgers(self, get, X, C, refs, att, Force, Tau, Q, sent, v12):
         """The load counters (`auvsym.load`) and the accounting of V3's jumps
         (`auvsym.lyapunov_jumps`) after this step, in the order of their
         state slices, and the two record scalars of the jumps.
@@ -333,16 +328,17 @@ class FleetStep:
         `X` (12, n), `C` (3, n), `refs` (9, n, or 9 when shared), `Force`,
         `Tau`, `Q` (6, n), `sent` (3, edges): this step's states, consensus
         inputs, references, applied and commanded forces and quantized
-        relative measurements; `v12` = V1 + V2 at this step."""
-        S, n, m = self.slices, self.n, self.n_edges
-        k = z[S["k"]]
-        six = lambda name: ca.reshape(z[S[name]], 6, n)  # noqa: E731
+        relative measurements; `v12` = V1 + V2 at this step; ``get(name)``
+        the state slice `name` before the step."""
+        n, m = self.n, self.n_edges
+        k = get("k")
+        six = lambda name: ca.reshape(get(name), 6, n)  # noqa: E731
         out = []
         if self.loop.quantized and m:
             e, c3, s1 = ca.SX.sym("q", 3), ca.SX.sym("prev", 3), [ca.SX.sym(v) for v in ("count", "lo", "hi")]
             edge = ca.Function("link_load", [e, c3, *s1], list(load.edge_update(e, c3, *s1))).map(m, "serial")
-            row = lambda name: ca.reshape(z[S[name]], 1, m)  # noqa: E731
-            count, lo, hi = edge(sent, ca.reshape(z[S["msg_prev"]], 3, m), row("msg_count"), row("msg_min"),
+            row = lambda name: ca.reshape(get(name), 1, m)  # noqa: E731
+            count, lo, hi = edge(sent, ca.reshape(get("msg_prev"), 3, m), row("msg_count"), row("msg_min"),
                                  row("msg_max"))
             out += [ca.vec(sent), ca.vec(count), ca.vec(lo), ca.vec(hi)]
         kk = ca.SX.sym("k")
@@ -353,16 +349,16 @@ class FleetStep:
         out += [ca.vec(Tau), ca.vec(changes), ca.vec(last), ca.vec(longest)]
         # V3's jumps: K with this step's held inputs and with the last step's, at x_k
         gains = ca.DM(self.scenario.gains_vector())
-        refs_old = ca.reshape(z[S["refs_prev"]], 9, n) if self.distributed else refs
+        refs_old = ca.reshape(get("refs_prev"), 9, n) if self.distributed else refs
         make = lambda v: lyapunov_jumps.kinetic_pair(v, not self.distributed)  # noqa: E731
         K_new, Kd_new, K_old, Kd_old = self._group_apply(
-            make, [X, Force, C, refs, six("force_prev"), ca.reshape(z[S["c_prev"]], 3, n), refs_old, att,
+            make, [X, Force, C, refs, six("force_prev"), ca.reshape(get("c_prev"), 3, n), refs_old, att,
                    self.offsets, gains])
-        changed = ca.mmax(ca.vec(C) != z[S["c_prev"]])
+        changed = ca.mmax(ca.vec(C) != get("c_prev"))
         if self.distributed:
-            changed = ca.fmax(changed, ca.mmax(ca.vec(refs) != z[S["refs_prev"]]))
+            changed = ca.fmax(changed, ca.mmax(ca.vec(refs) != get("refs_prev")))
         v3 = lyapunov_jumps.account(self.dt)(k, v12, ca.sum2(K_new), ca.sum2(Kd_new), ca.sum2(K_old),
-                                              ca.sum2(Kd_old), changed, z[S["v3"]])
+                                              ca.sum2(Kd_old), changed, get("v3"))
         out += [ca.vec(C)] + ([ca.vec(refs)] if self.distributed else []) + [ca.vec(Force), v3]
         V = dict(zip(lyapunov_jumps.STATE, ca.vertsplit(v3)))
         return ca.vertcat(*out), ca.vertcat(V["jumps"], V["jump_count"])
@@ -398,6 +394,10 @@ class FleetStep:
         return out
 
 
+#: The state slices of the motion (`MappedFleetStep._dynamics`); the others,
+#: which nothing in the motion reads, are the ledger's.
+DYNAMICS = ("x", "q", "obs", "k", "tau_peak", "switches", "bad")
+
 #: Largest fleet whose pairwise formation error (eq. 4) is evaluated at every
 #: step; beyond it (n (n - 1) / 2 pairs a step) it is evaluated on the saved
 #: samples only (`MappedFleetStep.formation_every_step`).
@@ -422,6 +422,17 @@ class MappedFleetStep(FleetStep):
         if self.jit != "off":  # the whole chunk is compiled, with or without C controllers
             self.jit = "chunk" if self.integrator in FIXED_STEP else "off"
         self.formation_every_step = self.n <= PAIRWISE_MAX
+        n, m = self.n, self.n_edges
+        size = lambda name: self.slices[name].stop - self.slices[name].start  # noqa: E731
+        self.dynamics_slices = _layout([(name, size(name)) for name in DYNAMICS])
+        self.ledger_slices = _layout([(name, size(name)) for name in self.slices if name not in DYNAMICS])
+        self.nzd = sum(size(name) for name in DYNAMICS)
+        self.nzl = self.nz - self.nzd
+        #: what the ledger reads of a step, in order (`_dynamics`' output u)
+        self.u_slices = _layout([("k", 1), ("x", 12 * n), ("q_prev", 6 * n), ("c", 3 * n),
+                                 ("refs", 9 * n if self.distributed else 0), ("force", 6 * n), ("tau", 6 * n),
+                                 ("q", 6 * n), ("sent", 3 * m), ("e_v", 6 * n)])
+        self.nu = sum(sl.stop - sl.start for sl in self.u_slices.values())
 
     # ----- per-agent and per-edge Functions ---------------------------------------
     def _agent_errors(self):
@@ -511,32 +522,124 @@ class MappedFleetStep(FleetStep):
                            [ca.norm_2(e1), ca.norm_2(e2), ca.norm_2(ev), ca.dot(e2, e2),
                             ca.dot(ev, ca.mtimes(ca.DM(vehicle.M), ev))])
 
-    # ----- the step ------------------------------------------------------------------
-    def _build_step(self):
-        """``ca.Function`` ``fleet_step(z, w) -> (z_next, record)``."""
-        sc, n, S, dt = self.scenario, self.n, self.slices, self.dt
-        z, w = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw)
-        X = ca.reshape(z[S["x"]], 12, n)
-        t = z[S["k"]] * dt
-        ref, att = sc.reference.function(t)
-        E1, E2, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, self.offsets)
+    # ----- the step: its dynamics and its ledger -----------------------------------------
+    def _dynamics(self):
+        """``fleet_dynamics(zd, w) -> (zd_next, u)``: the part of the step the
+        next state of the motion depends on (measurements, consensus,
+        observers, controllers, quantizers, plant, the divergence test), `zd`
+        the `DYNAMICS` slices of the state; `u` what the ledger reads of the
+        step (`LEDGER_INPUTS`)."""
+        sc, n, dt = self.scenario, self.n, self.dt
+        D = self.dynamics_slices
+        zd, w = ca.MX.sym("zd", self.nzd), ca.MX.sym("w", self.nw)
+        X, k = ca.reshape(zd[D["x"]], 12, n), zd[D["k"]]
+        # the shared reference as (9, n) once (a map would repeat a shared input at each call)
+        ref1, att1 = sc.reference.function(k * dt)
+        ref, att = (ca.densify(ca.repmat(v, 1, n)) for v in (ref1, att1))
+        E1, _, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, self.offsets)
         C, Crate, sent = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)))
-        obs_next, refs = z[S["obs"]], ref
+        obs_next, refs = zd[D["obs"]], ref
         if self.distributed:  # each controller gets its own estimates (19)-(22); one Euler step
-            obs_dot, refs = self.observers.mapped_rhs(z[S["obs"]], ref)
-            obs_next = z[S["obs"]] + dt * obs_dot
+            obs_dot, refs = self.observers.mapped_rhs(zd[D["obs"]], ref1)
+            obs_next = zd[D["obs"]] + dt * obs_dot
         Tau, Ev = self._control(X, C, Crate, refs, att)
-        Q, Force, Peak, Sw = self._actuate_all(Tau, z, w)
+        six = lambda v: ca.reshape(v, 6, n)  # noqa: E731
+        Force, Q, Peak, Sw = self._actuation().map(n, "serial")(Tau, six(zd[D["q"]]), six(w[0:6 * n]),
+                                                                six(zd[D["tau_peak"]]), six(zd[D["switches"]]))
         X_next = self._plant_all(X, Force)
-        scalars = self._scalars(t, E1, E2, Ev, z[S["ss"]])
-        flag = ca.mmax(self._sanity().map(n, "serial")(X, Tau, scalars["e1_norms"]))
-        ledger, extra = self._ledgers(z, X, C, refs, att, Force, Tau, Q, sent, scalars["values"][0] + scalars["values"][1])
-        z_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, z[S["k"]] + 1, ca.vec(Peak), ca.vec(Sw),
-                            scalars["ss"], _first_flag(z[S["bad"]], z[S["k"]], flag), ledger)
+        e1 = ca.SX.sym("e1", 3)
+        e1_norm = ca.Function("agent_e1_norm", [e1], [ca.norm_2(e1)]).map(n, "serial")(E1)  # as _agent_norms'
+        flag = ca.mmax(self._sanity().map(n, "serial")(X, Tau, e1_norm))
+        zd_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, k + 1, ca.vec(Peak), ca.vec(Sw),
+                             _first_flag(zd[D["bad"]], k, flag))
+        u = {"k": k, "x": ca.vec(X), "q_prev": zd[D["q"]], "c": ca.vec(C),
+             "refs": ca.vec(refs) if self.distributed else ca.MX(0, 1),
+             "force": ca.vec(Force), "tau": ca.vec(Tau), "q": ca.vec(Q), "sent": ca.vec(sent), "e_v": ca.vec(Ev)}
+        return ca.Function("fleet_dynamics", [zd, w], [zd_next, ca.vertcat(*[u[name] for name in self.u_slices])],
+                           ["zd", "w"], ["zd_next", "u"])
+
+    def _ledger(self):
+        """``(fleet_ledger(zl, u) -> (zl_next, record), fleet_ledger_state(zl, u)
+        -> zl_next)``: the rest of the step, which nothing in `_dynamics`
+        reads (the Lyapunov functions, the error metrics, the load counters,
+        V3's accounting and the record), `zl` the `LEDGER` slices of the state."""
+        n, dt = self.n, self.dt
+        L, U = self.ledger_slices, self.u_slices
+        zl, u = ca.MX.sym("zl", self.nzl), ca.MX.sym("u", self.nu)
+        k = u[U["k"]]
+        t = k * dt
+        X = ca.reshape(u[U["x"]], 12, n)
+        ref, att = self.scenario.reference.function(t)
+        refs = ca.reshape(u[U["refs"]], 9, n) if self.distributed else ref
+        E1, E2, _ = self._agent_errors().map(n, "serial")(X, ref, att, self.offsets)  # as in _dynamics, bit for bit
+        six = lambda name: ca.reshape(u[U[name]], 6, n)  # noqa: E731
+        C, Force, Tau, Q, Ev = ca.reshape(u[U["c"]], 3, n), six("force"), six("tau"), six("q"), six("e_v")
+        scalars = self._scalars(t, E1, E2, Ev, zl[L["ss"]])
+        before = {"k": k, "q": u[U["q_prev"]]}
+        get = lambda name: before[name] if name in before else zl[L[name]]  # noqa: E731
+        ledger, extra = self._ledgers(get, X, C, refs, att, Force, Tau, Q, ca.reshape(u[U["sent"]], 3, self.n_edges),
+                                      scalars["values"][0] + scalars["values"][1])
+        zl_next = ca.vertcat(scalars["ss"], ledger)
         parts = {"eta": X[0:6, :], "nu": X[6:12, :], "tau": Tau, "q_tau": Q, "e1": E1, "e2": E2, "e_v": Ev,
                  "estimate": refs}
         record = ca.vertcat(t, *[ca.vec(parts[name]) for name, _ in self.record_fields], scalars["values"], extra)
-        return self._functions(z, w, z_next, record)
+        return (ca.Function("fleet_ledger", [zl, u], [zl_next, record], ["zl", "u"], ["zl_next", "record"]),
+                ca.Function("fleet_ledger_state", [zl, u], [zl_next], ["zl", "u"], ["zl_next"]))
+
+    def _parts(self):
+        """`_dynamics` and `_ledger`, built once."""
+        if self._split is None:
+            self._split = (self._dynamics(), *self._ledger())
+        return self._split
+
+    _split = None
+
+    def _build_step(self):
+        """``ca.Function`` ``fleet_step(z, w) -> (z_next, record)``: `_dynamics`
+        then `_ledger`, the state in `FleetStep`'s layout."""
+        dyn, ledger, ledger_state = self._parts()
+        z, w = ca.MX.sym("z", self.nz), ca.MX.sym("w", self.nw)
+        zd_next, u = dyn(self.dynamics_state(z), w)
+        zl = self.ledger_state(z)
+        zl_next, record = ledger(zl, u)
+        self._state_step = ca.Function("fleet_state_step", [z, w], [self.join_state(zd_next, ledger_state(zl, u))],
+                                       ["z", "w"], ["z_next"])
+        return ca.Function("fleet_step", [z, w], [self.join_state(zd_next, zl_next), record],
+                           ["z", "w"], ["z_next", "record"])
+
+    # ----- the state split between the two --------------------------------------------------
+    def dynamics_state(self, z):
+        """The `DYNAMICS` slices of a state `z` (MX or array), in order."""
+        return _take(z, [self.slices[name] for name in DYNAMICS])
+
+    def ledger_state(self, z):
+        """The `LEDGER` slices of a state `z` (MX or array), in order."""
+        return _take(z, [self.slices[name] for name in self.ledger_slices])
+
+    def join_state(self, zd, zl):
+        """The state `z` of the dynamics part `zd` and the ledger part `zl` (MX or arrays)."""
+        parts = {**{name: zd[sl] for name, sl in self.dynamics_slices.items()},
+                 **{name: zl[sl] for name, sl in self.ledger_slices.items()}}
+        pieces = [parts[name] for name in self.slices]
+        return ca.vertcat(*pieces) if isinstance(zd, ca.MX) else np.concatenate(pieces)
+
+    # ----- the two in a pipeline ----------------------------------------------------------------
+    def pipeline_runners(self, blocks, length):
+        """The compiled chunks of a run on two threads (`auvsym.simulation`):
+        ``dynamics(zd, w (nw, K)) -> (zd after them, u (nu, K))`` over ``K =
+        blocks length`` steps, and ``ledger(zl, u (nu, K)) -> (zl after them,
+        records (nrec, blocks))`` with the record of each block's first step.
+
+        The ledger of one chunk runs while the dynamics of the next: its
+        inputs are all in `u`. The two compile side by side
+        (`auvsym.toolchain.compile_functions`). Composed, they are
+        `block_runner`, bit for bit.
+        """
+        dyn, ledger, ledger_state = self._parts()
+        # the chain itself, not a Function calling it: that would copy u (nu x K doubles) once more
+        dynamics = _chain(dyn, blocks * length, f"fleet_chunk_dynamics_{blocks}x{length}")
+        ledger = _blocks(ledger, ledger_state, self.nu, blocks, length, "fleet_chunk_ledger")
+        return compile_functions([(dynamics, self.libraries), (ledger, ())], self._jit_dir())
 
     def _sanity(self):
         """``sanity(x_i, tau_i, |e1_i|) -> 0 or 1`` (`out_of_bounds`)."""
@@ -567,14 +670,6 @@ class MappedFleetStep(FleetStep):
         Tau, Ev, _ = _apply_grouped(list(groups.values()), [X[0:6, :], X[6:12, :], C, Crate, ref, att,
                                                              self.offsets, gains], self.n)
         return Tau, Ev
-
-    def _actuate_all(self, Tau, z, w):
-        n, S = self.n, self.slices
-        reshape = lambda v: ca.reshape(v, 6, n)  # noqa: E731
-        acc = self._actuation().map(n, "serial")
-        Force, Q, Peak, Sw = acc(Tau, reshape(z[S["q"]]), reshape(w[0:6 * n]), reshape(z[S["tau_peak"]]),
-                                 reshape(z[S["switches"]]))
-        return Q, Force, Peak, Sw
 
     def _scalars(self, t, E1, E2, Ev, ss_prev):
         """V1, V2, V3 (26), (32), (37) and the metrics, summed in agent order."""
@@ -611,6 +706,37 @@ def _sparse(matrix):
     cols, rows = np.nonzero(matrix.T)  # column-major, the order of a DM's nonzeros
     return ca.DM(ca.Sparsity.triplet(matrix.shape[0], matrix.shape[1], rows.tolist(), cols.tolist()),
                  matrix[rows, cols])
+
+
+def _layout(sizes):
+    """``{name: slice}`` of consecutive pieces of the given sizes."""
+    out, k = {}, 0
+    for name, size in sizes:
+        out[name] = slice(k, k + size)
+        k += size
+    return out
+
+
+def _take(z, slices):
+    """The pieces `slices` of `z` (MX or array), concatenated in order."""
+    pieces = [z[sl] for sl in slices]
+    return ca.vertcat(*pieces) if isinstance(z, ca.MX) else np.concatenate(pieces)
+
+
+def _blocks(step, state, width, blocks, length, name):
+    """`blocks` blocks of `length` steps of ``step: (z, w) -> (z_next, record)``:
+    ``(z, w (width, blocks length)) -> (z after them, records (nrec, blocks))``,
+    the record of each block's first step only, the other steps run by
+    `state` (``(z, w) -> z_next``, no record)."""
+    z, wb = ca.MX.sym("z", step.sparsity_in(0)), ca.MX.sym("w", width * length)
+    W = ca.reshape(wb, width, length)
+    z_end, rec = step(z, W[:, 0])
+    if length > 1:
+        z_end = _outputs(_chain(state, length - 1, f"{name}_block_steps")(z_end, W[:, 1:]))[0]
+    block = ca.Function(f"{name}_block", [z, wb], [z_end, rec])
+    Z, Wc = ca.MX.sym("z", step.sparsity_in(0)), ca.MX.sym("w", width, blocks * length)
+    z_end, recs = _chain(block, blocks, f"{name}_blocks")(Z, ca.reshape(Wc, width * length, blocks))
+    return ca.Function(f"{name}_{blocks}x{length}", [Z, Wc], [z_end, recs])
 
 
 def _chain(f, count, name, base=BLOCK_BASE):

@@ -3,12 +3,14 @@
 `simulate` plans the run (`plan`: settings resolved, cost estimated, absurd
 runs refused before any work), assembles the step (`auvsym.fleet_step`) and
 runs it under ``mapaccum`` in chunks through ``Function.buffer()``: Python
-only loops over chunks (progress, divergence checks). Running maxima, switch
+only loops over chunks (progress, divergence checks). Compiled, the chunks run
+on two threads, the step's ledger beside its dynamics (`_Pipeline`). Running maxima, switch
 counts and peak forces are accumulated inside the step, at every step, so the
 summary (`auvsym.summary`) does not depend on what is saved. Writing the
 files is `auvsym.simulation_files`'.
 """
 
+import concurrent.futures
 import contextlib
 import dataclasses
 import shutil
@@ -23,7 +25,7 @@ from .evaluation import Buffered
 from .fleet_step import SANITY, MappedFleetStep, block_length
 from .summary import ACCUMULATORS
 from .kinematics import PITCH_LIMIT
-from .simulation_files import OUTPUT_FILES, check_outputs, write_outputs
+from .simulation_files import OUTPUT_FILES, check_outputs, csv_rows, write_outputs
 from .summary import Divergence, SimulationResult, build_summary
 from .toolchain import compiler_available
 
@@ -167,22 +169,48 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     itself marks the first step out of bounds (`auvsym.fleet_step.out_of_bounds`);
     a chunk so marked is run again from its start, step by step with every
     record, to find and describe that step exactly as the saved records would.
+
+    Compiled, the full chunks run as a pipeline on two threads (`_Pipeline`):
+    the step's ledger (records, load counters, V3's accounting) of one chunk
+    while the dynamics of the next, bit for bit the single chain's result.
     """
     step = sim.step_function()
     length = block_length(save_every, sim.nw)
-    per_block = sim.nz + step.size1_out(1) + sim.nw * length + step.sz_w()  # doubles a chunk holds per block
+    # doubles a chunk holds per block (and the dynamics' output u of the pipeline)
+    per_block = sim.nz + step.size1_out(1) + sim.nw * length + step.sz_w() + sim.nu * length
     blocks = max(1, min(-(-chunk // length), steps // length, CHUNK_DOUBLES // per_block))
     runners = {}
     rng = np.random.default_rng(scenario.disturbance.seed if scenario.disturbance else 0)
     z = sim.initial_state(x0)
     saved, done, start = [], 0, time.perf_counter()
     diverged = None
-    while done < steps:
+
+    # the body of trajectory.csv as the run goes (on the pipeline's second thread), unless
+    # the summary fills in a column from the samples (the formation error of a large fleet)
+    texts = [] if sim.formation_every_step else None
+
+    def select(rec, first_step, b, k):
+        """The saved ones of a chunk's records, and their CSV lines."""
+        first = np.arange(first_step, first_step + k, length if b else 1)  # the step of each record
+        kept = rec[:, first % save_every == 0]
+        return kept, (csv_rows(kept) if texts is not None else None)
+
+    def keep(kept, text, upto):
+        saved.append(kept)
+        if texts is not None:
+            texts.append(text)
+        if progress:
+            progress(upto / steps, upto * dt, time.perf_counter() - start)
+
+    if sim.jit == "chunk" and steps >= blocks * length:
+        z, done, diverged = _Pipeline(sim, blocks, length).run(z, steps, lambda k: _noise(rng, scenario, sim, k),
+                                                               select, keep, step, save_every, saved)
+    while done < steps and diverged is None:  # the uncompiled loop, or the tail of the pipeline's
         k = min(blocks * length, steps - done)
         b = k // length if k % length == 0 else 0  # 0: a tail shorter than a block, step by step
         if (b, k) not in runners:
             # only the full chunk is compiled; a shorter last chunk runs in CasADi
-            f = (sim.block_runner(b, length, compiled=b == blocks) if b
+            f = (sim.block_runner(b, length, compiled=b == blocks and sim.jit != "chunk") if b
                  else sim.chunk_runner(step, k, compiled=False))
             runners[b, k] = _BufferedRunner(f)
         w = _noise(rng, scenario, sim, k)
@@ -190,18 +218,16 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
         if z_last[sim.slices["bad"]][0] >= 0:
             diverged = _retrace(sim, step, z, w, done, int(z_last[sim.slices["bad"]][0]), save_every, saved)
             break
-        first = np.arange(done, done + k, length if b else 1)  # the step of each record
-        saved.append(rec[:, first % save_every == 0])
+        keep(*select(rec, done, b, k), done + k)
         z = z_last.copy()
         done += k
-        if progress:
-            progress(done / steps, done * dt, time.perf_counter() - start)
     records = np.hstack(saved) if saved else np.zeros((step.size1_out(1), 0))
     data = sim.unpack(records)
     wall = time.perf_counter() - start
     acc = {name: z[sim.slices[name]] for name in ACCUMULATORS}
     if diverged is None:
-        return SimulationResult(scenario, data, build_summary(scenario, sim, data, acc, steps, wall, True), True)
+        return SimulationResult(scenario, data, build_summary(scenario, sim, data, acc, steps, wall, True), True,
+                                "".join(texts) if texts is not None else None)
     k_bad, col = diverged
     agent, what = _diagnose(sim, col)
     # the accumulators are those of the last complete chunk: so is the step count
@@ -209,6 +235,66 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     who = f"agent {agent}" if agent else "the fleet"
     raise DivergenceError(f"simulation diverged at t = {k_bad * dt:.6g} s, {who}: {what}",
                           SimulationResult(scenario, data, summary, False))
+
+
+class _Pipeline:
+    """The full chunks of a compiled run on two threads.
+
+    `auvsym.fleet_step.MappedFleetStep.pipeline_runners` splits the step
+    into its dynamics, which the next state of the motion depends on, and
+    its ledger, which only reads the dynamics' output ``u``. This thread
+    runs the dynamics of chunk ``j + 1`` while a second one runs the ledger
+    of chunk ``j`` (both compiled calls release the GIL); two buffers of the
+    dynamics alternate, so the ``u`` the ledger reads is never overwritten
+    under it. On 2 cores the wall time is about the dynamics' alone.
+    """
+
+    def __init__(self, sim, blocks, length):
+        self.sim, self.blocks, self.length = sim, blocks, length
+        dynamics, ledger = sim.pipeline_runners(blocks, length)
+        self.dynamics = [_BufferedRunner(dynamics), _BufferedRunner(dynamics)]
+        self.ledger = _BufferedRunner(ledger)
+
+    def _ledger(self, zl, u, select, first_step):
+        zl_end, rec = self.ledger(zl, u)
+        return zl_end.copy(), *select(rec.copy(), first_step, self.blocks, self.blocks * self.length)
+
+    def run(self, z, steps, noise, select, keep, step, save_every, saved):
+        """Run the full chunks from `z` (the last ones before `steps`):
+        ``select(records, first step, blocks, steps) -> (kept, text)`` on the
+        second thread, then ``keep(kept, text, steps done)`` on this one.
+
+        Returns
+        -------
+        (z, done, diverged)
+            The state after them, their step count, and `_retrace`'s result
+            if one went out of bounds (`z`, `done` then those of its start).
+        """
+        sim = self.sim
+        k = self.blocks * self.length
+        zd, zl = sim.dynamics_state(z), sim.ledger_state(z)
+        bad = sim.dynamics_slices["bad"].start
+        done, pending, flip = 0, None, 0
+        # leaving the block (also on an exception or an interrupt) waits for a running ledger
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            while done + k <= steps:
+                w = noise(k)
+                zd_end, u = self.dynamics[flip](zd, w)
+                if pending is not None:
+                    zl, kept, text = pending.result()
+                    keep(kept, text, done)
+                    pending = None
+                if zd_end[bad] >= 0:  # this chunk's ledger is not run: the step by step rerun records it
+                    z = sim.join_state(zd, zl)
+                    return z, done, _retrace(sim, step, z, w, done, int(zd_end[bad]), save_every, saved)
+                pending = pool.submit(self._ledger, zl, u, select, done)
+                zd = zd_end.copy()
+                done += k
+                flip ^= 1
+            if pending is not None:
+                zl, kept, text = pending.result()
+                keep(kept, text, done)
+        return sim.join_state(zd, zl), done, None
 
 
 def _retrace(sim, step, z, w, done, k_flag, save_every, saved):

@@ -5,13 +5,14 @@ together."""
 import concurrent.futures
 import dataclasses
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from .files import atomic_write, json_text, sha256_file
 
-__all__ = ["OUTPUT_FILES", "invalidate", "write_outputs", "check_outputs"]
+__all__ = ["OUTPUT_FILES", "invalidate", "write_outputs", "check_outputs", "csv_rows", "save_npz"]
 
 #: The files a run writes before ``summary.json``, whose digests it records.
 OUTPUT_FILES = ("trajectory.npz", "trajectory.csv")
@@ -21,6 +22,24 @@ def invalidate(out_dir):
     """Remove a previous run's ``summary.json``: from now on the directory
     holds no result posing as complete, until `write_outputs` finishes."""
     (Path(out_dir) / "summary.json").unlink(missing_ok=True)
+
+
+def save_npz(file, arrays):
+    """``np.savez_compressed(file, **arrays)`` at deflate level 1 instead of
+    6: on paper's 60 s trajectory 0.17 instead of 0.28 s, 0.8 % larger. The
+    same ``.npz`` (a zip of ``.npy`` members) for ``np.load``."""
+    with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+
+
+def csv_rows(records):
+    """The lines of ``trajectory.csv`` for record columns ``(nrec, k)`` (a
+    row a sample, the columns in record order): what ``np.savetxt(...,
+    delimiter=",", fmt="%.10g")`` writes, character for character."""
+    line = ",".join(["%.10g"] * records.shape[0]) + "\n"
+    return "".join([line % tuple(col) for col in records.T.tolist()])
 
 
 def write_outputs(result, out_dir):
@@ -51,11 +70,17 @@ def write_outputs(result, out_dir):
             blocks.append(arr.reshape(arr.shape[0], -1))
     # the two side by side: zlib releases the GIL while the CSV is formatted
     # (on paper's 60 s, 0.4 instead of 0.7 s); both finish before the summary
+    body = result.csv_body
+    if body is None or body.count("\n") != data["t"].size:  # not formatted during the run (or not all of it)
+        body = None
+
+    def csv(f):
+        f.write((",".join(cols) + "\n").encode())
+        f.write((body if body is not None else csv_rows(np.hstack(blocks).T)).encode())
+
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
-        writes = [pool.submit(atomic_write, out / "trajectory.npz", lambda f: np.savez_compressed(f, **data)),
-                  pool.submit(atomic_write, out / "trajectory.csv",
-                              lambda f: np.savetxt(f, np.hstack(blocks), delimiter=",", header=",".join(cols),
-                                                   comments="", fmt="%.10g"))]
+        writes = [pool.submit(atomic_write, out / "trajectory.npz", lambda f: save_npz(f, data)),
+                  pool.submit(atomic_write, out / "trajectory.csv", csv)]
     for write in writes:
         write.result()  # the first failure raised; no summary is written
     result.summary = dataclasses.replace(

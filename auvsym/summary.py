@@ -120,6 +120,9 @@ class SimulationResult:
     data: dict  #: arrays keyed as in trajectory.npz (t, eta, nu, tau, q_tau, e1, e2, e_v, V3, ...)
     summary: Summary
     completed: bool
+    #: the body of ``trajectory.csv`` (`auvsym.simulation_files.csv_rows` of
+    #: the records), formatted while the run went on; None: format at writing
+    csv_body: object = dataclasses.field(default=None, repr=False, compare=False)
 
 
 def build_summary(scenario, step, data, accumulators, steps, wall, completed, diverged=None):

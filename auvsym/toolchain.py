@@ -26,7 +26,8 @@ import casadi as ca
 from .errors import AuvsymRuntimeError
 
 __all__ = ["CompilerError", "C_FLAGS", "GENERATED_C_FLAGS", "JIT_FLAGS", "find_compiler",
-           "compiler_available", "run_compiler", "compile_function", "cached_library", "cache_dir",
+           "compiler_available", "run_compiler", "compile_function", "compile_functions", "cached_library",
+           "cache_dir",
            "cpu_identity"]
 
 #: Flags of hand-written C (the controller's API, its test bench): strict.
@@ -182,27 +183,62 @@ def compile_function(f, directory, libraries=(), cache=True):
         ``casadi.external`` of the library: same name, inputs and outputs as
         `f`, and bit for bit the same results.
     """
+    return compile_functions([(f, libraries)], directory, cache)[0]
+
+
+def compile_functions(jobs, directory, cache=True):
+    """`compile_function` of several Functions, the compilers side by side.
+
+    The C of each is generated in turn (CasADi, in this thread); the
+    compilers then run at once, one thread each waiting on its subprocess
+    (on 2 cores two compiles take the time of the longer one).
+
+    Parameters
+    ----------
+    jobs : sequence of (casadi.Function, sequence of str)
+        Each Function with the shared libraries it is linked against.
+
+    Returns
+    -------
+    list of casadi.Function
+        In the order of `jobs`.
+    """
+    from concurrent.futures import ThreadPoolExecutor
     from .files import sha256_file
     directory = Path(directory)
-    name = f.name()
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "verbose": False})
-    cg.add(f)
-    cg.generate(str(directory) + os.sep)
-    source = directory / f"{name}.c"
-    libs = [str(Path(p).resolve()) for p in libraries]
-    key = "\0".join([source.read_text(), " ".join(JIT_FLAGS), find_compiler(), cpu_identity(),
-                     *(f"{p}:{sha256_file(p)}" for p in libs)])
-    # -Xlinker passes each directory whole (-Wl would split it at commas)
-    rpath = [arg for p in libs for arg in ("-Xlinker", "-rpath", "-Xlinker", str(Path(p).parent))]
+    builds = []
+    for f, libraries in jobs:
+        name = f.name()
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "verbose": False})
+        cg.add(f)
+        cg.generate(str(directory) + os.sep)
+        source = directory / f"{name}.c"
+        libs = [str(Path(p).resolve()) for p in libraries]
+        key = "\0".join([source.read_text(), " ".join(JIT_FLAGS), find_compiler(), cpu_identity(),
+                         *(f"{p}:{sha256_file(p)}" for p in libs)])
+        # -Xlinker passes each directory whole (-Wl would split it at commas)
+        rpath = [arg for p in libs for arg in ("-Xlinker", "-rpath", "-Xlinker", str(Path(p).parent))]
+        command = [*JIT_FLAGS, "-fPIC", "-shared", str(source), "-o", None, *libs, *rpath, "-lm"]
+        builds.append((name, key, command))
 
-    def build(target):
-        run_compiler([*JIT_FLAGS, "-fPIC", "-shared", str(source), "-o", str(target), *libs, *rpath, "-lm"])
+    def library(job, use_cache=cache):
+        name, key, command = job
+        out = command.index(None)
+        return cached_library(f"{name}.so", key,
+                              lambda target: run_compiler([*command[:out], str(target), *command[out + 1:]]),
+                              use_cache)
 
-    so = cached_library(f"{name}.so", key, build, cache)
-    try:
-        return ca.external(name, str(so))
-    except RuntimeError:  # unloadable (a linked library gone from its path): build it again
-        if not cache:
-            raise
-        so = cached_library(f"{name}.so", key, build, cache=False)
-        return ca.external(name, str(so))
+    if len(builds) == 1:
+        paths = [library(builds[0])]
+    else:  # an interrupt reaches this thread; a terminal's also stops the compilers (their group)
+        with ThreadPoolExecutor(min(len(builds), os.cpu_count() or 1)) as pool:
+            paths = list(pool.map(library, builds))
+    loaded = []
+    for job, so in zip(builds, paths):
+        try:
+            loaded.append(ca.external(job[0], str(so)))
+        except RuntimeError:  # unloadable (a linked library gone from its path): build it again
+            if not cache:
+                raise
+            loaded.append(ca.external(job[0], str(library(job, use_cache=False))))
+    return loaded

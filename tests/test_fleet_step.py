@@ -2,6 +2,7 @@
 bit, with generated code whose size does not grow with the fleet."""
 
 import dataclasses
+import io
 import re
 import shutil
 from pathlib import Path
@@ -240,3 +241,74 @@ def test_a_second_compile_of_the_controllers_comes_from_the_cache(tmp_path, monk
     assert all(str(tmp_path / "cache") in lib for lib in first.libraries)
     for d in ("a", "b"):  # each build directory still holds its libraries
         assert len(list((tmp_path / d).glob("*/*.so"))) == 2
+
+
+# ----- the pipeline: dynamics and ledger on two threads ------------------------------
+
+def _c_run(sc, tmp_path, **kw):
+    c = compile_controllers(sc, tmp_path / "ctrl")
+    return lambda jit: simulate(sc, list(c.functions), "c", libraries=list(c.libraries), jit=jit, **kw)
+
+
+def _same_run(a, b):
+    assert a.data.keys() == b.data.keys()
+    for key in a.data:
+        assert np.array_equal(a.data[key], b.data[key]), key
+    da, db = a.summary.to_dict(), b.summary.to_dict()
+    for d in (da, db):
+        d.pop("wall_time_s"), d.pop("jit")
+    assert da == db
+
+
+@needs_cc
+@pytest.mark.parametrize("which", ["paper", "distributed-heterogeneous"])
+def test_the_pipelined_run_equals_the_single_chain_bit_for_bit(tmp_path, which):
+    # compiled, simulate runs the dynamics of a chunk while the ledger of the
+    # one before (two threads); uncompiled, the one step in CasADi. 2 500
+    # steps in chunks of 1 000: two full chunks through the pipeline, then a
+    # tail of 500 through the single chain
+    sc = load_scenario("paper") if which == "paper" else distributed(heterogeneous(tmp_path), pinned=(1, 3))
+    run = _c_run(sc, tmp_path, duration=0.25, chunk=1000)
+    piped, chain = run(True), run(False)
+    assert piped.summary.jit == "chunk" and chain.summary.jit == "off"
+    _same_run(piped, chain)
+    assert piped.csv_body is not None and piped.csv_body.count("\n") == piped.data["t"].size
+
+
+@needs_cc
+def test_a_divergence_in_the_pipeline_is_found_and_described_as_in_the_single_chain(tmp_path):
+    # dt = 4e-4 s is past the largest stable period (3.03e-4 s): agent 1's
+    # velocity leaves the bounds at step 13, in the third chunk of 5 steps,
+    # with the second chunk's ledger still running on the other thread
+    from auvsym.simulation import DivergenceError
+    sc = load_scenario("paper")
+    sc = sc.with_changes(simulation=dataclasses.replace(sc.simulation, dt=4e-4))
+    run = _c_run(sc, tmp_path, duration=1.0, chunk=5, save_every=5)
+    errors = []
+    for jit in (True, False):
+        with pytest.raises(DivergenceError) as exc:
+            run(jit)
+        errors.append(exc.value)
+    assert str(errors[0]) == str(errors[1]) and "t = 0.0052 s, agent 1" in str(errors[0])
+    assert errors[0].result.summary.jit == "chunk"
+    assert errors[0].result.data["t"].size == 3  # the samples of steps 0, 5 and 10
+    _same_run(errors[0].result, errors[1].result)
+
+
+def test_the_csv_written_from_the_run_is_savetxts(tmp_path):
+    # the body formatted as the run went is what np.savetxt writes, character
+    # for character, header included; and without it (a large fleet's
+    # formation column is filled in afterwards) the same is formatted at writing
+    from auvsym.simulation_files import write_outputs
+    r = simulate(load_scenario("paper"), duration=0.05, jit=False, save_every=7)
+    assert r.csv_body is not None
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    write_outputs(r, tmp_path / "a")
+    write_outputs(dataclasses.replace(r, csv_body=None), tmp_path / "b")
+    ours = (tmp_path / "a" / "trajectory.csv").read_text()
+    assert ours == (tmp_path / "b" / "trajectory.csv").read_text()
+    header = ours.split("\n", 1)[0]
+    table = np.hstack([r.data[k].reshape(r.data["t"].size, -1) for k in r.data])  # t first, then in record order
+    buf = io.StringIO()
+    np.savetxt(buf, table, delimiter=",", header=header, comments="", fmt="%.10g")
+    assert ours == buf.getvalue() and ours.count("\n") == r.data["t"].size + 1
