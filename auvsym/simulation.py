@@ -182,29 +182,11 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     runners = {}
     rng = np.random.default_rng(scenario.disturbance.seed if scenario.disturbance else 0)
     z = sim.initial_state(x0)
-    saved, done, start = [], 0, time.perf_counter()
-    diverged = None
-
-    # the body of trajectory.csv as the run goes (on the pipeline's second thread), unless
-    # the summary fills in a column from the samples (the formation error of a large fleet)
-    texts = [] if sim.formation_every_step else None
-
-    def select(rec, first_step, b, k):
-        """The saved ones of a chunk's records, and their CSV lines."""
-        first = np.arange(first_step, first_step + k, length if b else 1)  # the step of each record
-        kept = rec[:, first % save_every == 0]
-        return kept, (csv_rows(kept) if texts is not None else None)
-
-    def keep(kept, text, upto):
-        saved.append(kept)
-        if texts is not None:
-            texts.append(text)
-        if progress:
-            progress(upto / steps, upto * dt, time.perf_counter() - start)
-
+    samples = _Samples(sim, steps, dt, save_every, length, progress)
+    done, diverged = 0, None
     if sim.jit == "chunk" and steps >= blocks * length:
         z, done, diverged = _Pipeline(sim, blocks, length).run(z, steps, lambda k: _noise(rng, scenario, sim, k),
-                                                               select, keep, step, save_every, saved)
+                                                               samples, step, save_every)
     while done < steps and diverged is None:  # the uncompiled loop, or the tail of the pipeline's
         k = min(blocks * length, steps - done)
         b = k // length if k % length == 0 else 0  # 0: a tail shorter than a block, step by step
@@ -216,18 +198,18 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
         w = _noise(rng, scenario, sim, k)
         z_last, rec = runners[b, k](z, w)
         if z_last[sim.slices["bad"]][0] >= 0:
-            diverged = _retrace(sim, step, z, w, done, int(z_last[sim.slices["bad"]][0]), save_every, saved)
+            diverged = _retrace(sim, step, z, w, done, int(z_last[sim.slices["bad"]][0]), save_every, samples.saved)
             break
-        keep(*select(rec, done, b, k), done + k)
+        samples.keep(*samples.select(rec, done, b, k), done + k)
         z = z_last.copy()
         done += k
-    records = np.hstack(saved) if saved else np.zeros((step.size1_out(1), 0))
+    records = np.hstack(samples.saved) if samples.saved else np.zeros((step.size1_out(1), 0))
     data = sim.unpack(records)
-    wall = time.perf_counter() - start
+    wall = time.perf_counter() - samples.start
     acc = {name: z[sim.slices[name]] for name in ACCUMULATORS}
     if diverged is None:
         return SimulationResult(scenario, data, build_summary(scenario, sim, data, acc, steps, wall, True), True,
-                                "".join(texts) if texts is not None else None)
+                                samples.csv_body())
     k_bad, col = diverged
     agent, what = _diagnose(sim, col)
     # the accumulators are those of the last complete chunk: so is the step count
@@ -235,6 +217,36 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     who = f"agent {agent}" if agent else "the fleet"
     raise DivergenceError(f"simulation diverged at t = {k_bad * dt:.6g} s, {who}: {what}",
                           SimulationResult(scenario, data, summary, False))
+
+
+class _Samples:
+    """The saved records of a run as its chunks come, with their lines of
+    ``trajectory.csv`` (`auvsym.simulation_files.csv_rows`; formatted on the
+    pipeline's second thread), unless the summary fills in a column from
+    the samples afterwards (the formation error of a large fleet)."""
+
+    def __init__(self, sim, steps, dt, save_every, length, progress):
+        self.steps, self.dt, self.save_every, self.length, self.progress = steps, dt, save_every, length, progress
+        self.saved, self.start = [], time.perf_counter()
+        self.texts = [] if sim.formation_every_step else None
+
+    def select(self, rec, first_step, b, k):
+        """The saved ones of a chunk's records (`b` blocks, or step by step
+        if 0, of `k` steps from `first_step`), and their CSV lines."""
+        first = np.arange(first_step, first_step + k, self.length if b else 1)  # the step of each record
+        kept = rec[:, first % self.save_every == 0]
+        return kept, (csv_rows(kept) if self.texts is not None else None)
+
+    def keep(self, kept, text, upto):
+        """Keep a chunk's `select` result; `upto` steps are done."""
+        self.saved.append(kept)
+        if self.texts is not None:
+            self.texts.append(text)
+        if self.progress:
+            self.progress(upto / self.steps, upto * self.dt, time.perf_counter() - self.start)
+
+    def csv_body(self):
+        return "".join(self.texts) if self.texts is not None else None
 
 
 class _Pipeline:
@@ -255,14 +267,14 @@ class _Pipeline:
         self.dynamics = [_BufferedRunner(dynamics), _BufferedRunner(dynamics)]
         self.ledger = _BufferedRunner(ledger)
 
-    def _ledger(self, zl, u, select, first_step):
+    def _ledger(self, zl, u, samples, first_step):
         zl_end, rec = self.ledger(zl, u)
-        return zl_end.copy(), *select(rec.copy(), first_step, self.blocks, self.blocks * self.length)
+        return zl_end.copy(), *samples.select(rec.copy(), first_step, self.blocks, self.blocks * self.length)
 
-    def run(self, z, steps, noise, select, keep, step, save_every, saved):
-        """Run the full chunks from `z` (the last ones before `steps`):
-        ``select(records, first step, blocks, steps) -> (kept, text)`` on the
-        second thread, then ``keep(kept, text, steps done)`` on this one.
+    def run(self, z, steps, noise, samples, step, save_every):
+        """Run the full chunks from `z` (the last ones before `steps`), their
+        records into `samples` (`_Samples`; ``select`` on the second thread,
+        ``keep`` on this one).
 
         Returns
         -------
@@ -282,18 +294,18 @@ class _Pipeline:
                 zd_end, u = self.dynamics[flip](zd, w)
                 if pending is not None:
                     zl, kept, text = pending.result()
-                    keep(kept, text, done)
+                    samples.keep(kept, text, done)
                     pending = None
                 if zd_end[bad] >= 0:  # this chunk's ledger is not run: the step by step rerun records it
                     z = sim.join_state(zd, zl)
-                    return z, done, _retrace(sim, step, z, w, done, int(zd_end[bad]), save_every, saved)
-                pending = pool.submit(self._ledger, zl, u, select, done)
+                    return z, done, _retrace(sim, step, z, w, done, int(zd_end[bad]), save_every, samples.saved)
+                pending = pool.submit(self._ledger, zl, u, samples, done)
                 zd = zd_end.copy()
                 done += k
                 flip ^= 1
             if pending is not None:
                 zl, kept, text = pending.result()
-                keep(kept, text, done)
+                samples.keep(kept, text, done)
         return sim.join_state(zd, zl), done, None
 
 

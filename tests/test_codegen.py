@@ -18,7 +18,8 @@ from auvsym.codegen import compile_shared, generate
 from auvsym.files import LOCK_NAME
 
 CC = shutil.which("cc") or shutil.which("gcc")
-pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")
+# its module fixtures are computed once: every test of the module on one xdist worker
+pytestmark = [pytest.mark.skipif(CC is None, reason="no C compiler"), pytest.mark.xdist_group("codegen")]
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off"]
 
 

@@ -19,6 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# its module fixtures are computed once: every test of the module on one xdist worker
+pytestmark = pytest.mark.xdist_group("fuzz")
+
 DATA = Path(__file__).parents[1] / "auvsym" / "data"
 SOURCES = {"paper": (DATA / "scenarios" / "paper.toml").read_text(),
            "paper-admissible": (DATA / "scenarios" / "paper-admissible.toml").read_text()}

@@ -12,6 +12,9 @@ import pytest
 from auvsym import app
 from auvsym.scenario import load_scenario
 
+# its module fixtures are computed once: every test of the module on one xdist worker
+pytestmark = pytest.mark.xdist_group("lyapunov_jumps")
+
 
 def _jumps(sc, dt, duration=0.3):
     return app.simulate(sc, duration=duration, dt=dt).summary.v3_jumps

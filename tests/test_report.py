@@ -16,7 +16,8 @@ from auvsym.cli import main
 from auvsym.reports import figures
 from auvsym.reports.html import fmt, numbers
 
-pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+# its module fixtures are computed once: every test of the module on one xdist worker
+pytestmark = [pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler"), pytest.mark.xdist_group("report")]
 PAPER = (Path(__file__).parents[1] / "auvsym" / "data" / "scenarios" / "paper.toml").read_text()
 SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "jumps", "load", "sweeps", "plausibility", "stamp")
 

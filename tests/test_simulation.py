@@ -17,6 +17,9 @@ from auvsym.scenario import (Disturbance, InputQuantizer, MeasurementQuantizer, 
                              load_scenario)
 from auvsym.simulation import simulate
 
+# its module fixtures are computed once: every test of the module on one xdist worker
+pytestmark = pytest.mark.xdist_group("simulation")
+
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 
 

@@ -21,6 +21,9 @@ from auvsym.user_controller import ControllerFileError, load_controller
 
 from mutants import MUTATIONS, law
 
+# its module fixtures are computed once: every test of the module on one xdist worker
+pytestmark = pytest.mark.xdist_group("user_controller")
+
 #: Mutations that verify catches (exit 1, eq54 named). The others of
 #: `MUTATIONS` are not caught, and rightly so on this scenario: their edit
 #: adds a term linear in e_v that -k_ev |e_v|^2 (k_ev = 1000) dominates, and

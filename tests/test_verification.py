@@ -18,6 +18,9 @@ from auvsym.verification import control_claims, properties, quantizer_claims, th
 from auvsym.verification.lyapunov import lyapunov_checks
 from auvsym.verification.sampling_period import SampledLinearization, check_sampling_period
 
+# its module fixtures are computed once: every test of the module on one xdist worker
+pytestmark = pytest.mark.xdist_group("verification")
+
 N = 3000  # samples for the break tests: enough to hit each failure many times
 
 
