@@ -23,7 +23,7 @@ from auvsym.control_law import controller_function
 from auvsym.scenario import load_scenario
 from auvsym.fleet_step import FleetStep, MappedFleetStep
 from auvsym.budget import FALSIFY_STARTS
-from auvsym.simulation import CHUNK_DOUBLES, _BufferedRunner, simulate
+from auvsym.simulation import CHUNK_DOUBLES, _BufferedRunner, _Pipeline, _Samples, simulate
 
 from . import baseline as bl
 
@@ -153,6 +153,31 @@ def _step_runner(sc, lib, steps, jit=True, mapped=False):
     return time_once, compile_s
 
 
+def _pipeline_runner(sc, lib, steps):
+    """``time_once`` of `_step_runner` for the run as `simulate` makes it
+    when compiled: the dynamics of a chunk on this thread while the ledger
+    (records, load counters, V3's accounting, the CSV lines) of the chunk
+    before on a second one (`auvsym.simulation._Pipeline`); seconds per step."""
+    ext = [ca.external(lib[0], lib[1])] * sc.n
+    sim = MappedFleetStep(sc, ext, "c", jit=True, libraries=[lib[1]])
+    blocks = max(1, steps // BLOCK)
+    steps = blocks * BLOCK
+    pipe = _Pipeline(sim, blocks, BLOCK)
+    step, w = sim.step_function(), np.zeros((sim.nw, steps))
+
+    def run_once():
+        samples = _Samples(sim, 10 * steps, 1e-4, BLOCK, BLOCK, None)
+        pipe.run(sim.initial_state(), 10 * steps, lambda k: w, samples, step, BLOCK)
+
+    run_once()  # warm up
+
+    def time_once():
+        t0 = time.perf_counter()
+        run_once()
+        return (time.perf_counter() - t0) / (10 * steps)
+    return time_once
+
+
 def _step_cost(sc, lib, steps, repeats, jit=True, mapped=False):
     """Seconds per step over `repeats` runs, and the compile time."""
     time_once, compile_s = _step_runner(sc, lib, steps, jit, mapped)
@@ -166,14 +191,18 @@ def simulation_figures(lib, quick):
     steps_bl = 300 if quick else 2000
     repeats = 3 if quick else 5
     time_ours, _ = _step_runner(sc, lib, 2000)  # compiled once, then timed in interleaved rounds
-    ours, theirs = [], []
+    time_piped = _pipeline_runner(sc, lib, 2000)
+    ours, piped, theirs = [], [], []
     for _ in range(repeats):
         ours.append(time_ours())
+        piped.append(time_piped())
         t0 = time.perf_counter()
         fleet.run(x0, 1e-4, steps_bl)
         theirs.append((time.perf_counter() - t0) / steps_bl)
     figs = {"step_auvsym_us": _stats([x * 1e6 for x in ours]), "step_numpy_us": _stats([x * 1e6 for x in theirs]),
-            "step_ratio": statistics.median(theirs) / statistics.median(ours)}
+            "step_ratio": statistics.median(theirs) / statistics.median(ours),
+            "step_pipelined_us": _stats([x * 1e6 for x in piped]),
+            "step_pipelined_ratio": statistics.median(theirs) / statistics.median(piped)}
     # whole simulations over the same horizon, with everything included (codegen, compile, run)
     horizon = 0.5 if quick else 5.0
     ext = [ca.external(lib[0], lib[1])] * sc.n
