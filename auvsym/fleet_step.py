@@ -171,10 +171,10 @@ class FleetStep:
         states = self.loop.split(xz)
         flags = [out_of_bounds(x_i, tau_i, ca.norm_2(e)) for x_i, tau_i, e in
                  zip(per_agent(xz, 12, n), taus, per_agent(e1_z, 3, n))]
-        ledger, extra = self._ledgers(lambda name: z[S[name]], ca.reshape(xz, 12, n), ca.reshape(c_all, 3, n), ca.reshape(refs_all, 9, n),
-                                      att_z, ca.reshape(force_z, 6, n), ca.reshape(ca.vertcat(*taus), 6, n),
-                                      ca.reshape(q_z, 6, n), ca.reshape(sent, 3, self.n_edges),
-                                      scalars[0] + scalars[1])
+        ledger, extra = self._ledgers(lambda name: z[S[name]], ca.reshape(xz, 12, n), ca.reshape(c_all, 3, n),
+                                      ca.reshape(refs_all, 9, n), att_z, ca.reshape(force_z, 6, n),
+                                      ca.reshape(ca.vertcat(*taus), 6, n), ca.reshape(q_z, 6, n),
+                                      ca.reshape(sent, 3, self.n_edges), scalars[0] + scalars[1])
         z_next = ca.vertcat(plant(xz, force_z), q_z, obs_n, kz + 1, acc_next,
                             _first_flag(z[S["bad"]], kz, ca.mmax(ca.vertcat(*flags))), ledger)
         parts = {"eta": [eta for eta, _ in states], "nu": [nu for _, nu in states],
@@ -470,7 +470,8 @@ class MappedFleetStep(FleetStep):
         tau, q_prev, wf, peak, sw = (ca.SX.sym(s, 6) for s in ("tau", "q_prev", "wf", "peak", "sw"))
         inp = sc.input
         if inp.kind == "hysteresis":
-            hold = ca.Function("hysteresis_hold", [tau, q_prev], list(hysteresis_hold(tau, q_prev, inp.delta, inp.u_min)))
+            hold = ca.Function("hysteresis_hold", [tau, q_prev],
+                               list(hysteresis_hold(tau, q_prev, inp.delta, inp.u_min)))
             mag = ca.SX.sym("magnitude", 6)
             q, post_in = ca.sign(tau) * mag, [tau, mag, q_prev, wf, peak, sw]
         else:
@@ -528,7 +529,7 @@ class MappedFleetStep(FleetStep):
         next state of the motion depends on (measurements, consensus,
         observers, controllers, quantizers, plant, the divergence test), `zd`
         the `DYNAMICS` slices of the state; `u` what the ledger reads of the
-        step (`LEDGER_INPUTS`)."""
+        step (laid out by `u_slices`)."""
         sc, n, dt = self.scenario, self.n, self.dt
         D = self.dynamics_slices
         zd, w = ca.MX.sym("zd", self.nzd), ca.MX.sym("w", self.nw)
@@ -548,7 +549,8 @@ class MappedFleetStep(FleetStep):
                                                                 six(zd[D["tau_peak"]]), six(zd[D["switches"]]))
         X_next = self._plant_all(X, Force)
         e1 = ca.SX.sym("e1", 3)
-        e1_norm = ca.Function("agent_e1_norm", [e1], [ca.norm_2(e1)]).map(n, "serial")(E1)  # as _agent_norms'
+        # |e1_i| as the ledger's `_agent_norms` forms it (the same expression, the same bits)
+        e1_norm = ca.Function("agent_e1_norm", [e1], [ca.norm_2(e1)]).map(n, "serial")(E1)
         flag = ca.mmax(self._sanity().map(n, "serial")(X, Tau, e1_norm))
         zd_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, k + 1, ca.vec(Peak), ca.vec(Sw),
                              _first_flag(zd[D["bad"]], k, flag))
@@ -562,7 +564,8 @@ class MappedFleetStep(FleetStep):
         """``(fleet_ledger(zl, u) -> (zl_next, record), fleet_ledger_state(zl, u)
         -> zl_next)``: the rest of the step, which nothing in `_dynamics`
         reads (the Lyapunov functions, the error metrics, the load counters,
-        V3's accounting and the record), `zl` the `LEDGER` slices of the state."""
+        V3's accounting and the record), `zl` the other slices of the state
+        (`ledger_slices`)."""
         n, dt = self.n, self.dt
         L, U = self.ledger_slices, self.u_slices
         zl, u = ca.MX.sym("zl", self.nzl), ca.MX.sym("u", self.nu)
@@ -613,7 +616,7 @@ class MappedFleetStep(FleetStep):
         return _take(z, [self.slices[name] for name in DYNAMICS])
 
     def ledger_state(self, z):
-        """The `LEDGER` slices of a state `z` (MX or array), in order."""
+        """The ledger's slices of a state `z` (MX or array), in order (`ledger_slices`)."""
         return _take(z, [self.slices[name] for name in self.ledger_slices])
 
     def join_state(self, zd, zl):
