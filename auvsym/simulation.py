@@ -191,9 +191,8 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
         k = min(blocks * length, steps - done)
         b = k // length if k % length == 0 else 0  # 0: a tail shorter than a block, step by step
         if (b, k) not in runners:
-            # only the full chunk is compiled; a shorter last chunk runs in CasADi
-            f = (sim.block_runner(b, length, compiled=b == blocks and sim.jit != "chunk") if b
-                 else sim.chunk_runner(step, k, compiled=False))
+            # compiled, every full chunk went through the pipeline: what is left runs in CasADi
+            f = (sim.block_runner(b, length, compiled=False) if b else sim.chunk_runner(step, k, compiled=False))
             runners[b, k] = _BufferedRunner(f)
         w = _noise(rng, scenario, sim, k)
         z_last, rec = runners[b, k](z, w)

@@ -218,15 +218,15 @@ def compile_functions(jobs, directory, cache=True):
                          *(f"{p}:{sha256_file(p)}" for p in libs)])
         # -Xlinker passes each directory whole (-Wl would split it at commas)
         rpath = [arg for p in libs for arg in ("-Xlinker", "-rpath", "-Xlinker", str(Path(p).parent))]
-        command = [*JIT_FLAGS, "-fPIC", "-shared", str(source), "-o", None, *libs, *rpath, "-lm"]
-        builds.append((name, key, command))
+        flags = [*libs, *rpath, "-lm"]
+
+        def build(target, source=source, flags=flags):
+            run_compiler([*JIT_FLAGS, "-fPIC", "-shared", str(source), "-o", str(target), *flags])
+        builds.append((name, key, build))
 
     def library(job, use_cache=cache):
-        name, key, command = job
-        out = command.index(None)
-        return cached_library(f"{name}.so", key,
-                              lambda target: run_compiler([*command[:out], str(target), *command[out + 1:]]),
-                              use_cache)
+        name, key, build = job
+        return cached_library(f"{name}.so", key, build, use_cache)
 
     if len(builds) == 1:
         paths = [library(builds[0])]
