@@ -33,12 +33,14 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import FleetClosedLoop, per_agent
+from .control_law import GAINS
 from .kinematics import PITCH_LIMIT, J, rotation
 from .errors import AuvsymError
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
 from . import load, lyapunov_jumps
 from .observers import ObserverNetwork
-from .quantizers import hysteresis_hold, hysteresis_step, hysteresis_update
+from .quantizers import (HYSTERESIS_CONSTANTS, LOG_CONSTANTS, hysteresis_constants, hysteresis_hold,
+                         hysteresis_step, hysteresis_update, log_constants, log_quantize)
 from .summary import METRICS
 from .toolchain import compile_function, compile_functions, compiler_available
 
@@ -58,6 +60,17 @@ def block_length(save_every, nw, limit=BLOCK_MAX):
     so that every saved step starts a block."""
     cap = max(1, min(limit, (1 << 20) // max(nw, 1)))
     return max(d for d in range(1, min(save_every, cap) + 1) if save_every % d == 0)
+
+
+#: The numbers of a scenario that `MappedFleetStep` reads from the state's
+#: ``params`` slice instead of its code: the controllers' gains (with the
+#: input quantizer's delta and u_min = tau_min), the measurement quantizer's
+#: sigma and u0, and what each quantizer derives from them
+#: (`auvsym.quantizers.log_constants`, `auvsym.quantizers.hysteresis_constants`:
+#: computed once, not at every step). Scenarios that differ only in them (a
+#: sweep over sigma, delta or a gain) share one compiled chunk.
+PARAMS = (*GAINS, "sigma", "u0", *LOG_CONSTANTS, *HYSTERESIS_CONSTANTS)
+_BAND = len(PARAMS) - len(HYSTERESIS_CONSTANTS)
 
 
 def out_of_bounds(x, tau, e1_norm):
@@ -126,10 +139,11 @@ class FleetStep:
         self.offsets = ca.DM(np.array([a.offset for a in scenario.agents]).T.reshape(3, n))
         links = m if self.loop.quantized else 0  # the links' counters exist under the log quantizer
         # state z = [x (12n), q (6n), obs, k, tau_peak (6n), switches (6n), ss maxima (5),
-        # first step out of bounds (-1: none), then the load counters (`auvsym.load`) and
-        # the accounting of V3's jumps (`auvsym.lyapunov_jumps`)]
+        # first step out of bounds (-1: none), the numbers of `PARAMS` (carried unchanged),
+        # then the load counters (`auvsym.load`) and the accounting of V3's jumps
+        # (`auvsym.lyapunov_jumps`)]
         sizes = [("x", 12 * n), ("q", 6 * n), ("obs", self.n_obs), ("k", 1), ("tau_peak", 6 * n),
-                 ("switches", 6 * n), ("ss", len(METRICS)), ("bad", 1),
+                 ("switches", 6 * n), ("ss", len(METRICS)), ("bad", 1), ("params", len(PARAMS)),
                  ("msg_prev", 3 * links), ("msg_count", links), ("msg_min", links), ("msg_max", links),
                  ("tau_prev", 6 * n), ("tau_changes", 6 * n), ("sw_last", 6 * n), ("sw_longest", 6 * n),
                  ("c_prev", 3 * n), ("refs_prev", 9 * n if self.distributed else 0), ("force_prev", 6 * n),
@@ -174,9 +188,9 @@ class FleetStep:
         ledger, extra = self._ledgers(lambda name: z[S[name]], ca.reshape(xz, 12, n), ca.reshape(c_all, 3, n),
                                       ca.reshape(refs_all, 9, n), att_z, ca.reshape(force_z, 6, n),
                                       ca.reshape(ca.vertcat(*taus), 6, n), ca.reshape(q_z, 6, n),
-                                      ca.reshape(sent, 3, self.n_edges), scalars[0] + scalars[1])
+                                      ca.reshape(sent, 3, self.n_edges), scalars[0] + scalars[1], gains)
         z_next = ca.vertcat(plant(xz, force_z), q_z, obs_n, kz + 1, acc_next,
-                            _first_flag(z[S["bad"]], kz, ca.mmax(ca.vertcat(*flags))), ledger)
+                            _first_flag(z[S["bad"]], kz, ca.mmax(ca.vertcat(*flags))), z[S["params"]], ledger)
         parts = {"eta": [eta for eta, _ in states], "nu": [nu for _, nu in states],
                  "tau": taus, "q_tau": per_agent(q_z, 6, n), "e1": per_agent(e1_z, 3, n),
                  "e2": per_agent(e2_z, 3, n), "e_v": evs, "estimate": per_agent(refs_all, 9, n)}
@@ -320,7 +334,7 @@ class FleetStep:
             return compile_function(f, self._jit_dir(), self.libraries)
         return f
 
-    def _ledgers(self, get, X, C, refs, att, Force, Tau, Q, sent, v12):
+    def _ledgers(self, get, X, C, refs, att, Force, Tau, Q, sent, v12, gains):
         """The load counters (`auvsym.load`) and the accounting of V3's jumps
         (`auvsym.lyapunov_jumps`) after this step, in the order of their
         state slices, and the two record scalars of the jumps.
@@ -328,8 +342,9 @@ class FleetStep:
         `X` (12, n), `C` (3, n), `refs` (9, n, or 9 when shared), `Force`,
         `Tau`, `Q` (6, n), `sent` (3, edges): this step's states, consensus
         inputs, references, applied and commanded forces and quantized
-        relative measurements; `v12` = V1 + V2 at this step; ``get(name)``
-        the state slice `name` before the step."""
+        relative measurements; `v12` = V1 + V2 at this step; `gains` the
+        controllers' (`auvsym.control_law.GAINS`); ``get(name)`` the state
+        slice `name` before the step."""
         n, m = self.n, self.n_edges
         k = get("k")
         six = lambda name: ca.reshape(get(name), 6, n)  # noqa: E731
@@ -348,7 +363,6 @@ class FleetStep:
                                          six("sw_longest"))
         out += [ca.vec(Tau), ca.vec(changes), ca.vec(last), ca.vec(longest)]
         # V3's jumps: K with this step's held inputs and with the last step's, at x_k
-        gains = ca.DM(self.scenario.gains_vector())
         refs_old = ca.reshape(get("refs_prev"), 9, n) if self.distributed else refs
         make = lambda v: lyapunov_jumps.kinetic_pair(v, not self.distributed)  # noqa: E731
         K_new, Kd_new, K_old, Kd_old = self._group_apply(
@@ -368,12 +382,22 @@ class FleetStep:
         agents; its outputs as (rows, n) matrices, agents in order."""
         return _apply_grouped([(make(v), idx) for v, idx in self.scenario.vehicles.values()], inputs, self.n)
 
+    def params(self):
+        """The scenario's values of `PARAMS`, in order (0 for the parameters
+        of a quantizer that is off)."""
+        m, q = self.scenario.measurement, self.scenario.input
+        # the doubles constant parameters fold to in the quantizers: the same bits
+        log = [float(v) for v in log_constants(m.sigma, m.u0)] if m.kind == "logarithmic" else [0.0] * 4
+        band = [float(v) for v in hysteresis_constants(q.delta)] if q.kind == "hysteresis" else [0.0] * 3
+        return np.r_[self.scenario.gains_vector(), m.sigma, m.u0, log, band]
+
     def initial_state(self, x0=None):
         """``z(0)``: the scenario's initial poses and velocities (or `x0`),
         quantizer outputs 0, observer estimates at the reference at t = 0."""
         z = np.zeros(self.nz)
         z[self.slices["x"]] = self.loop.initial_state if x0 is None else np.asarray(x0, dtype=float)
         z[self.slices["bad"]] = -1
+        z[self.slices["params"]] = self.params()
         z[self.slices["msg_min"]] = np.inf
         z[self.slices["v3"]] = lyapunov_jumps.initial_state()
         if self.distributed:
@@ -396,7 +420,7 @@ class FleetStep:
 
 #: The state slices of the motion (`MappedFleetStep._dynamics`); the others,
 #: which nothing in the motion reads, are the ledger's.
-DYNAMICS = ("x", "q", "obs", "k", "tau_peak", "switches", "bad")
+DYNAMICS = ("x", "q", "obs", "k", "tau_peak", "switches", "bad", "params")
 
 #: Largest fleet whose pairwise formation error (eq. 4) is evaluated at every
 #: step; beyond it (n (n - 1) / 2 pairs a step) it is evaluated on the saved
@@ -431,7 +455,7 @@ class MappedFleetStep(FleetStep):
         #: what the ledger reads of a step, in order (`_dynamics`' output u)
         self.u_slices = _layout([("k", 1), ("x", 12 * n), ("q_prev", 6 * n), ("c", 3 * n),
                                  ("refs", 9 * n if self.distributed else 0), ("force", 6 * n), ("tau", 6 * n),
-                                 ("q", 6 * n), ("sent", 3 * m), ("e_v", 6 * n)])
+                                 ("q", 6 * n), ("sent", 3 * m), ("e_v", 6 * n), ("gains", len(GAINS))])
         self.nu = sum(sl.stop - sl.start for sl in self.u_slices.values())
 
     # ----- per-agent and per-edge Functions ---------------------------------------
@@ -450,17 +474,20 @@ class MappedFleetStep(FleetStep):
         return ca.Function("agent_errors", [x, ref, att, d], [e1, e2, e1_dot])
 
     def _edge(self):
-        """``edge(e1_i, e1_j, w, e1dot_i, e1dot_j, a) -> (a Q(e1_i - e1_j + w), a (e1dot_i - e1dot_j),
-        Q(e1_i - e1_j + w))`` for one directed edge (eq. 23)."""
+        """``edge(e1_i, e1_j, w, e1dot_i, e1dot_j, a, quantizer) -> (a Q(e1_i - e1_j + w),
+        a (e1dot_i - e1dot_j), Q(e1_i - e1_j + w))`` for one directed edge (eq. 23),
+        `quantizer` its parameters ``(sigma, u0, log_constants...)`` (`PARAMS`)."""
         loop = self.loop
         ei, ej, w, di, dj = (ca.SX.sym(s, 3) for s in ("ei", "ej", "w", "di", "dj"))
-        a = ca.SX.sym("a")
-        sent = loop.quantize(ei - ej + w)
+        a, quantizer = ca.SX.sym("a"), ca.SX.sym("quantizer", 2 + len(LOG_CONSTANTS))
+        sigma, u0, *constants = ca.vertsplit(quantizer)
+        sent = log_quantize(ei - ej + w, sigma, u0, constants) if loop.quantized else ei - ej + w
         rate = a * (di - dj) if not loop.quantized else ca.SX.zeros(3)
-        return ca.Function("edge", [ei, ej, w, di, dj, a], [a * sent, rate, sent])
+        return ca.Function("edge", [ei, ej, w, di, dj, a, quantizer], [a * sent, rate, sent])
 
     def _actuation(self):
-        """``actuation(tau_i, q_prev_i, wf_i, peak_i, sw_i) -> (force_i, q_i, peak_i, sw_i)``.
+        """``actuation(tau_i, q_prev_i, wf_i, peak_i, sw_i, delta, u_min, constants) -> (force_i, q_i,
+        peak_i, sw_i)``, the quantizer's parameters inputs (`PARAMS`).
 
         Under the hysteresis quantizer a new level is computed only on the
         channels that leave their band (`auvsym.quantizers.hysteresis_update`,
@@ -468,10 +495,11 @@ class MappedFleetStep(FleetStep):
         `hysteresis_step`'s, bit for bit."""
         sc = self.scenario
         tau, q_prev, wf, peak, sw = (ca.SX.sym(s, 6) for s in ("tau", "q_prev", "wf", "peak", "sw"))
+        delta, u_min = ca.SX.sym("delta"), ca.SX.sym("u_min")
         inp = sc.input
         if inp.kind == "hysteresis":
-            hold = ca.Function("hysteresis_hold", [tau, q_prev],
-                               list(hysteresis_hold(tau, q_prev, inp.delta, inp.u_min)))
+            hold = ca.Function("hysteresis_hold", [tau, q_prev, delta, u_min],
+                               list(hysteresis_hold(tau, q_prev, delta, u_min)))
             mag = ca.SX.sym("magnitude", 6)
             q, post_in = ca.sign(tau) * mag, [tau, mag, q_prev, wf, peak, sw]
         else:
@@ -480,14 +508,17 @@ class MappedFleetStep(FleetStep):
         if sc.disturbance is not None:
             force = force + ca.DM(sc.disturbance.force)
         post = ca.Function("actuation", post_in, [force, q, ca.fmax(peak, ca.fabs(tau)), sw + (q != q_prev)])
-        if inp.kind != "hysteresis":
-            return post
         Tau, Q_prev, Wf, Peak, Sw = (ca.MX.sym(s, 6) for s in ("tau", "q_prev", "wf", "peak", "sw"))
-        leaving, up, a, w = hold(Tau, Q_prev)
-        update = hysteresis_update(inp.delta, inp.u_min).map(6, "serial")
-        row = lambda v: ca.reshape(v, 1, 6)  # noqa: E731
-        magnitude = ca.reshape(update(row(leaving), row(a), row(up), row(w)), 6, 1)
-        return ca.Function("actuation_lazy", [Tau, Q_prev, Wf, Peak, Sw], post(Tau, magnitude, Q_prev, Wf, Peak, Sw))
+        Delta, U_min, Band = ca.MX.sym("delta"), ca.MX.sym("u_min"), ca.MX.sym("band", len(HYSTERESIS_CONSTANTS))
+        if inp.kind != "hysteresis":
+            return ca.Function("actuation_plain", [Tau, Q_prev, Wf, Peak, Sw, Delta, U_min, Band],
+                               post(Tau, Q_prev, Wf, Peak, Sw))
+        leaving, up, a, w = hold(Tau, Q_prev, Delta, U_min)
+        update = hysteresis_update()
+        # one call a channel, the parameters shared by reference (a map would copy them to every channel)
+        magnitude = ca.vertcat(*[update(leaving[c], a[c], up[c], w[c], Delta, U_min, Band) for c in range(6)])
+        return ca.Function("actuation_lazy", [Tau, Q_prev, Wf, Peak, Sw, Delta, U_min, Band],
+                           post(Tau, magnitude, Q_prev, Wf, Peak, Sw))
 
     def _agent_plant(self, vehicle):
         """One agent's plant over one period: ``plant(x_i, force_i) -> x_i_next``."""
@@ -538,25 +569,31 @@ class MappedFleetStep(FleetStep):
         ref1, att1 = sc.reference.function(k * dt)
         ref, att = (ca.densify(ca.repmat(v, 1, n)) for v in (ref1, att1))
         E1, _, E1dot = self._agent_errors().map(n, "serial")(X, ref, att, self.offsets)
-        C, Crate, sent = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)))
+        # the parameters as consecutive pieces of the state (`PARAMS`), each read in place
+        p = zd[D["params"]]
+        gains, quantizer, band = p[0:len(GAINS)], p[len(GAINS):_BAND], p[_BAND:]
+        C, Crate, sent = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)), quantizer)
         obs_next, refs = zd[D["obs"]], ref
         if self.distributed:  # each controller gets its own estimates (19)-(22); one Euler step
             obs_dot, refs = self.observers.mapped_rhs(zd[D["obs"]], ref1)
             obs_next = zd[D["obs"]] + dt * obs_dot
-        Tau, Ev = self._control(X, C, Crate, refs, att)
+        Tau, Ev = self._control(X, C, Crate, refs, att, gains)
         six = lambda v: ca.reshape(v, 6, n)  # noqa: E731
         Force, Q, Peak, Sw = self._actuation().map(n, "serial")(Tau, six(zd[D["q"]]), six(w[0:6 * n]),
-                                                                six(zd[D["tau_peak"]]), six(zd[D["switches"]]))
+                                                                six(zd[D["tau_peak"]]), six(zd[D["switches"]]),
+                                                                gains[GAINS.index("delta")],
+                                                                gains[GAINS.index("tau_min")], band)
         X_next = self._plant_all(X, Force)
         e1 = ca.SX.sym("e1", 3)
         # |e1_i| as the ledger's `_agent_norms` forms it (the same expression, the same bits)
         e1_norm = ca.Function("agent_e1_norm", [e1], [ca.norm_2(e1)]).map(n, "serial")(E1)
         flag = ca.mmax(self._sanity().map(n, "serial")(X, Tau, e1_norm))
         zd_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, k + 1, ca.vec(Peak), ca.vec(Sw),
-                             _first_flag(zd[D["bad"]], k, flag))
+                             _first_flag(zd[D["bad"]], k, flag), zd[D["params"]])
         u = {"k": k, "x": ca.vec(X), "q_prev": zd[D["q"]], "c": ca.vec(C),
              "refs": ca.vec(refs) if self.distributed else ca.MX(0, 1),
-             "force": ca.vec(Force), "tau": ca.vec(Tau), "q": ca.vec(Q), "sent": ca.vec(sent), "e_v": ca.vec(Ev)}
+             "force": ca.vec(Force), "tau": ca.vec(Tau), "q": ca.vec(Q), "sent": ca.vec(sent), "e_v": ca.vec(Ev),
+             "gains": gains}
         return ca.Function("fleet_dynamics", [zd, w], [zd_next, ca.vertcat(*[u[name] for name in self.u_slices])],
                            ["zd", "w"], ["zd_next", "u"])
 
@@ -581,7 +618,7 @@ class MappedFleetStep(FleetStep):
         before = {"k": k, "q": u[U["q_prev"]]}
         get = lambda name: before[name] if name in before else zl[L[name]]  # noqa: E731
         ledger, extra = self._ledgers(get, X, C, refs, att, Force, Tau, Q, ca.reshape(u[U["sent"]], 3, self.n_edges),
-                                      scalars["values"][0] + scalars["values"][1])
+                                      scalars["values"][0] + scalars["values"][1], u[U["gains"]])
         zl_next = ca.vertcat(scalars["ss"], ledger)
         parts = {"eta": X[0:6, :], "nu": X[6:12, :], "tau": Tau, "q_tau": Q, "e1": E1, "e2": E2, "e_v": Ev,
                  "estimate": refs}
@@ -649,7 +686,7 @@ class MappedFleetStep(FleetStep):
         x, tau, e1n = ca.SX.sym("x", 12), ca.SX.sym("tau", 6), ca.SX.sym("e1n")
         return ca.Function("agent_sanity", [x, tau, e1n], [out_of_bounds(x, tau, e1n)])
 
-    def _consensus(self, E1, E1dot, W):
+    def _consensus(self, E1, E1dot, W, quantizer):
         """``sum_j a_ij Q(e1i - e1j + w_ij)`` and its rate for every agent, (3, n) each:
         the edge Function mapped over the directed edges, then summed per agent
         in neighbour order (a sparse product with 0/1 entries); and what every
@@ -660,16 +697,16 @@ class MappedFleetStep(FleetStep):
         src = [i for i, _, _ in self.edges]
         dst = [j for _, j, _ in self.edges]
         a = ca.DM([[a for _, _, a in self.edges]])
-        terms, rates, sent = self._edge().map(m, "serial")(E1[:, src], E1[:, dst], W, E1dot[:, src], E1dot[:, dst], a)
+        terms, rates, sent = self._edge().map(m, "serial")(E1[:, src], E1[:, dst], W, E1dot[:, src], E1dot[:, dst], a,
+                                                           quantizer)
         gather = ca.DM(ca.Sparsity.triplet(m, n, list(range(m)), src), 1.0)
         return ca.mtimes(terms, gather), ca.mtimes(rates, gather), sent
 
-    def _control(self, X, C, Crate, ref, att):
+    def _control(self, X, C, Crate, ref, att, gains):
         """Each controller Function mapped over the agents that use it: ``(tau, e_v)``, (6, n) each."""
         groups = {}
         for i, f in enumerate(self.loop.controllers):
             groups.setdefault(id(f), (f, []))[1].append(i)
-        gains = ca.DM(self.scenario.gains_vector())
         Tau, Ev, _ = _apply_grouped(list(groups.values()), [X[0:6, :], X[6:12, :], C, Crate, ref, att,
                                                              self.offsets, gains], self.n)
         return Tau, Ev

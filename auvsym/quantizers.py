@@ -19,14 +19,15 @@ import functools
 import casadi as ca
 import numpy as np
 
-__all__ = ["log_quantize", "log_levels", "log_level_index", "hysteresis_step", "hysteresis_branches",
-           "hysteresis_levels", "hysteresis_hold", "hysteresis_update",
+__all__ = ["log_quantize", "log_constants", "LOG_CONSTANTS", "log_levels", "log_level_index", "hysteresis_step", "hysteresis_branches",
+           "hysteresis_levels", "hysteresis_hold", "hysteresis_update", "hysteresis_constants",
+           "HYSTERESIS_CONSTANTS",
            "hysteresis_literal", "numeric_log_quantize", "numeric_hysteresis"]
 
 
 # ----- logarithmic quantizer, eq. (7) ------------------------------------
 
-def log_quantize(u, sigma, u0):
+def log_quantize(u, sigma, u0, constants=None):
     """Logarithmic quantizer ``Q(u)`` of eq. (7), elementwise.
 
     ``rho1 = (1 - sigma)/(1 + sigma)``, levels ``u_j = u0 rho1^(1-j)``,
@@ -42,21 +43,40 @@ def log_quantize(u, sigma, u0):
     sigma : float or scalar expression, in (0, 1)
     u0 : float or scalar expression, > 0
         The smallest level (``u0/(1+sigma)`` is the dead-zone edge).
+    constants : sequence, optional
+        `log_constants` of `sigma` and `u0` computed before (once for a
+        whole run instead of at every call, when they are expressions);
+        the same values, the same result bit for bit.
 
     Returns
     -------
     Q : same type and shape as `u`
     """
     a = ca.fabs(u)
-    ln_r = ca.log((1 + sigma) / (1 - sigma))  # ln(1/rho1) > 0
+    ln_r, up, down, dead = log_constants(sigma, u0) if constants is None else constants
     # lowest j with u_j/(1-sigma) >= |u|: n = j - 1 >= 0
     n = ca.fmax(0, ca.ceil(ca.log(ca.fmax(a, u0 * 1e-300) * (1 - sigma) / u0) / ln_r))
-    v = u0 * ca.exp(n * ln_r)
-    # one exact fix-up against rounding of log/ceil at a band edge
-    v = ca.if_else(a > v / (1 - sigma), v * ((1 + sigma) / (1 - sigma)),
-                   ca.if_else(ca.logic_and(n > 0, a <= v / (1 + sigma)),
-                              v * ((1 - sigma) / (1 + sigma)), v))
-    return ca.if_else(a < u0 / (1 + sigma), 0, ca.sign(u) * v)
+    e = ca.exp(n * ln_r)
+    v = u0 * e
+    # one exact fix-up against rounding of log/ceil at a band edge; the level
+    # next to v as (u0 (1+sigma)/(1-sigma)) e, the product CasADi folds
+    # u0 e (1+sigma)/(1-sigma) to when sigma and u0 are numbers
+    v = ca.if_else(a > v / (1 - sigma), up * e,
+                   ca.if_else(ca.logic_and(n > 0, a <= v / (1 + sigma)), down * e, v))
+    return ca.if_else(a < dead, 0, ca.sign(u) * v)
+
+
+#: What `log_constants` returns, in order.
+LOG_CONSTANTS = ("log_ratio", "level_up", "level_down", "dead_zone")
+
+
+def log_constants(sigma, u0):
+    """The numbers of eq. (7) that depend on `sigma` and `u0` alone (floats
+    or expressions, as they are): ``ln(1/rho1) = ln((1 + sigma)/(1 - sigma))
+    > 0``, ``u0/rho1`` and ``u0 rho1`` (the factors of the levels next to
+    ``u0 rho1^-n``) and the dead-zone edge ``u0/(1 + sigma)`` (`LOG_CONSTANTS`)."""
+    return (ca.log((1 + sigma) / (1 - sigma)), u0 * ((1 + sigma) / (1 - sigma)), u0 * ((1 - sigma) / (1 + sigma)),
+            u0 / (1 + sigma))
 
 
 def log_levels(sigma, u0, upto):
@@ -150,20 +170,21 @@ def hysteresis_hold(u, q_prev, delta, u_min):
     return ca.logic_or(leaving_up, leaving_down), leaving_up, a, w
 
 
-def _hysteresis_level(a, leaving_up, delta, u_min):
+def _hysteresis_level(a, leaving_up, delta, u_min, constants=None):
     """The magnitude of the output taken on leaving a band: the lowest level
     whose band contains ``a`` (upward), else the highest. The level index
     first, then one level value: of the two candidates only the one taken is
     evaluated (two exp instead of four; the same arithmetic as `_band_levels`
-    on the level taken, bit for bit)."""
-    ln_r, k_up, k_dn = _band_indices(a, delta, u_min)
+    on the level taken, bit for bit). `constants`: `hysteresis_constants`
+    of `delta` computed before."""
+    ln_r, k_up, k_dn = _band_indices(a, delta, u_min, constants)
     k = _fix_level(ca.if_else(leaving_up, k_up, k_dn), a, delta, u_min, ln_r)
     k = ca.if_else(leaving_up, ca.if_else(a < u_min, 0, k), ca.if_else(a <= u_min / (1 + delta), 0, k))
     return _level_value(k, delta, u_min, ln_r)
 
 
 @functools.lru_cache(maxsize=None)
-def hysteresis_update(delta, u_min):
+def hysteresis_update(delta=None, u_min=None):
     """The output magnitude of `hysteresis_step` for one channel, computed
     only when the input leaves its band: a CasADi conditional Function
     ``update(leaving, a, leaving_up, w) -> magnitude`` on the outputs of
@@ -173,11 +194,21 @@ def hysteresis_update(delta, u_min):
     an ``exp`` or two, and most steps hold (on `paper`, 88 % of the
     channel-steps). ``sign(u)`` times the result is `hysteresis_step`'s
     output, bit for bit: whichever branch runs does its arithmetic.
+
+    Without `delta` and `u_min` they are inputs too, with their
+    `hysteresis_constants`: ``update(leaving, a, leaving_up, w, delta,
+    u_min, constants)``, one generated code for every value.
     """
     a, up, w = ca.SX.sym("a"), ca.SX.sym("leaving_up"), ca.SX.sym("w")
-    level = ca.Function("hysteresis_level", [a, up, w], [_hysteresis_level(a, up, delta, u_min)],
-                        ["a", "leaving_up", "w"], ["level"])
-    hold = ca.Function("hysteresis_held", [a, up, w], [w], ["a", "leaving_up", "w"], ["level"])
+    names, params, constants = ["a", "leaving_up", "w"], [], None
+    if delta is None:
+        delta, u_min = ca.SX.sym("delta"), ca.SX.sym("u_min")
+        constants = ca.SX.sym("constants", len(HYSTERESIS_CONSTANTS))
+        names, params = names + ["delta", "u_min", "constants"], [delta, u_min, constants]
+        constants = ca.vertsplit(constants)
+    level = ca.Function("hysteresis_level", [a, up, w, *params], [_hysteresis_level(a, up, delta, u_min, constants)],
+                        names, ["level"])
+    hold = ca.Function("hysteresis_held", [a, up, w, *params], [w], names, ["level"])
     return ca.Function.if_else("hysteresis_update", level, hold)
 
 
@@ -198,13 +229,26 @@ def hysteresis_branches(u, delta, u_min):
     return ca.sign(u) * low, ca.sign(u) * high
 
 
-def _band_indices(a, delta, u_min):
+#: What `hysteresis_constants` returns, in order.
+HYSTERESIS_CONSTANTS = ("band_log_ratio", "band_c2", "band_c1")
+
+
+def hysteresis_constants(delta):
+    """The numbers of the band rule that depend on `delta` alone (float or
+    expression, as it is): ``ln(1/rho2) = ln((1 + delta)/(1 - delta))``,
+    ``c2 = ln(1 + delta)/ln(1/rho2)`` in (0, 1) and ``c1 = 1 - c2 =
+    ln(1/(1 - delta))/ln(1/rho2)`` (`HYSTERESIS_CONSTANTS`)."""
+    ln_r = ca.log((1 + delta) / (1 - delta))
+    c2 = ca.log(1 + delta) / ln_r
+    return ln_r, c2, 1 - c2
+
+
+def _band_indices(a, delta, u_min, constants=None):
     """``(ln_r, k_up, k_dn)``: the level indices (before the rounding fix of
     `_fix_level` and the bands of 0) of the lowest and the highest level whose
-    band contains ``a >= 0``, from ``x = log(a / u_min) / ln(1/rho2)``."""
-    ln_r = ca.log((1 + delta) / (1 - delta))
-    c2 = ca.log(1 + delta) / ln_r           # ln(1+d)/ln(1/rho2), in (0, 1)
-    c1 = 1 - c2                              # ln(1/(1-d))/ln(1/rho2)
+    band contains ``a >= 0``, from ``x = log(a / u_min) / ln(1/rho2)``
+    (`constants`: `hysteresis_constants` of `delta` computed before)."""
+    ln_r, c2, c1 = hysteresis_constants(delta) if constants is None else constants
     x = ca.log(ca.fmax(a, u_min * 1e-300) / u_min) / ln_r
     # lowest: upper edges in x-units are U_{2j-1} = j-1+c1 and U_{2j} = j
     j = ca.fmax(ca.ceil(x), 1)

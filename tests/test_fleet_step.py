@@ -312,3 +312,58 @@ def test_the_csv_written_from_the_run_is_savetxts(tmp_path):
     buf = io.StringIO()
     np.savetxt(buf, table, delimiter=",", header=header, comments="", fmt="%.10g")
     assert ours == buf.getvalue() and ours.count("\n") == r.data["t"].size + 1
+
+
+SWEPT = [{"quantizer.measurement.sigma": 0.3}, {"quantizer.input.delta": 0.5},
+         {"gains.k_ev": 250.0, "gains.epsilon": 0.1}, {"quantizer.input.u_min": 0.05, "quantizer.measurement.u0": 0.02}]
+
+
+def _chunk_sources(sc, tmp_path):
+    """The generated C of the compiled run's two chunks (`pipeline_runners`) of `sc`."""
+    from auvsym.fleet_step import _blocks, _chain
+    sim = MappedFleetStep(sc, jit=False)
+    dyn, ledger, ledger_state = sim._parts()
+    out = []
+    for f in (_chain(dyn, 2000, "dynamics"), _blocks(ledger, ledger_state, sim.nu, 20, 100, "ledger")):
+        cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False, "verbose": False})
+        cg.add(f)
+        cg.generate(str(tmp_path) + "/")
+        out.append((tmp_path / f"{f.name()}.c").read_text())
+    return out
+
+
+@pytest.mark.parametrize("values", SWEPT, ids=lambda v: ",".join(v))
+def test_the_swept_parameters_are_not_in_the_generated_code(tmp_path, values):
+    # the numbers of PARAMS are read from the state: a sweep over them
+    # generates, hence compiles, one code (on the generated source, not a timing)
+    base = load_scenario("paper")
+    assert _chunk_sources(base, tmp_path) == _chunk_sources(base.with_values(values), tmp_path)
+
+
+@pytest.mark.parametrize("values", SWEPT[:2], ids=lambda v: ",".join(v))
+def test_the_mapped_step_with_other_parameters_equals_the_monolithic(tmp_path, values):
+    # the monolithic step has the parameters as constants in its code, the
+    # mapped one reads them from its state (with the quantizers' derived
+    # numbers computed once): bit for bit the same (0.05 s, the noise of the
+    # heterogeneous fleet's disturbance)
+    sc = heterogeneous(tmp_path).with_values(values)
+    z_m, rec_m = run_chunk(MappedFleetStep, sc, 500, chunk=250)
+    z_f, rec_f = run_chunk(FleetStep, sc, 500, chunk=250)
+    assert np.array_equal(z_m, z_f) and np.array_equal(rec_m, rec_f)
+
+
+@needs_cc
+def test_a_sweep_compiles_its_chunks_once_and_each_point_runs_its_own_numbers(tmp_path, compiler_log):
+    # the first point compiles the two chunks of the pipeline; a point with
+    # other sigma, delta and k_ev loads them from the cache and still runs
+    # with its own numbers: the same result as its uncompiled run, and not
+    # the first point's
+    base = load_scenario("paper")
+    other = base.with_values({"quantizer.measurement.sigma": 0.3, "quantizer.input.delta": 0.5, "gains.k_ev": 250.0})
+    first = simulate(base, jit=True, duration=0.2)
+    compiles = len(compiler_log.read_text().splitlines())
+    assert compiles == 2 and first.summary.jit == "chunk"
+    piped = simulate(other, jit=True, duration=0.2)
+    assert len(compiler_log.read_text().splitlines()) == compiles  # nothing compiled
+    _same_run(piped, simulate(other, jit=False, duration=0.2))
+    assert not np.array_equal(piped.data["tau"], first.data["tau"])

@@ -190,3 +190,49 @@ def test_hysteresis_sign_change_passes_through_zero():
 def test_hysteresis_levels_finite_for_bounded_input():  # Remark 4
     lv = hysteresis_levels(0.2, 0.02, 100.0)
     assert 0 < lv.size < 100 and np.all(np.diff(lv) > 0)
+
+
+@pytest.mark.parametrize("sigma,u0", LOG_PARAMS)
+def test_log_quantizer_with_its_parameters_as_inputs_is_bit_for_bit_the_constant_one(sigma, u0):
+    # the compiled fleet step reads sigma, u0 and their log_constants from
+    # its state (one code for a whole sweep): the same doubles as the
+    # constant-folded quantizer, at every band edge (exactly and one ulp
+    # either side) and on random inputs of both signs
+    import casadi as ca
+    from auvsym.quantizers import LOG_CONSTANTS, log_constants, log_quantize
+    u, s, z, c = ca.SX.sym("u"), ca.SX.sym("sigma"), ca.SX.sym("u0"), ca.SX.sym("c", len(LOG_CONSTANTS))
+    fixed = ca.Function("fixed", [u], [log_quantize(u, sigma, u0)])
+    given = ca.Function("given", [u, s, z, c], [log_quantize(u, s, z, ca.vertsplit(c))])
+    levels = log_levels(sigma, u0, 1e4 * u0)
+    edges = np.r_[levels / (1 - sigma), levels / (1 + sigma)]
+    edges = np.r_[edges, np.nextafter(edges, 0), np.nextafter(edges, np.inf)]
+    x = np.r_[edges, -edges, 0.0, np.random.default_rng(5).normal(size=5000) * 10 * u0]
+    constants = [float(v) for v in log_constants(sigma, u0)]
+    a = np.array(fixed.map(x.size)(x[None, :])).ravel()
+    b = np.array(given.map(x.size)(x[None, :], sigma, u0, constants)).ravel()
+    assert np.array_equal(a, b)
+    assert np.unique(np.abs(a)).size >= levels.size  # every level was met (and 0)
+
+
+@pytest.mark.parametrize("delta,u_min", HYST_PARAMS)
+def test_hysteresis_update_with_its_parameters_as_inputs_is_bit_for_bit_the_constant_one(delta, u_min):
+    # as the fleet step calls it: delta, u_min and hysteresis_constants as
+    # inputs, against the constant-folded update, over every band edge and
+    # a random walk, with the band test of the constant quantizer
+    import casadi as ca
+    from auvsym.quantizers import hysteresis_constants, hysteresis_hold, hysteresis_update
+    u, q = ca.SX.sym("u"), ca.SX.sym("q")
+    leaving, up, a, w = hysteresis_hold(u, q, delta, u_min)
+    hold = ca.Function("hold", [u, q], [leaving, up, a, w, ca.sign(u)])
+    U, Q = ca.MX.sym("u"), ca.MX.sym("q")
+    lv, lu, am, wm, sg = hold(U, Q)
+    band = [float(v) for v in hysteresis_constants(delta)]
+    fixed = ca.Function("fixed", [Q, U], [sg * hysteresis_update(delta, u_min)(lv, am, lu, wm)])
+    given = ca.Function("given", [Q, U], [sg * hysteresis_update()(lv, am, lu, wm, delta, u_min, band)])
+    levels = hysteresis_levels(delta, u_min, 1e3 * u_min)
+    edges = np.r_[u_min, levels / (1 - delta), levels / (1 + delta)]
+    edges = np.r_[edges, np.nextafter(edges, 0), np.nextafter(edges, np.inf)]
+    x = np.r_[np.sort(edges), np.sort(edges)[::-1], -np.sort(edges), random_input(np.random.default_rng(13), 20_000, u_min)]
+    q_fixed, q_given = (np.array(f.mapaccum(x.size)(0.0, x[None, :])).ravel() for f in (fixed, given))
+    assert np.array_equal(q_fixed, q_given)
+    assert np.count_nonzero(np.diff(q_fixed)) > 100  # the walk does leave bands
