@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import FleetClosedLoop, per_agent
-from .control_law import GAINS
+from .control_law import GAIN, GAINS
 from .kinematics import PITCH_LIMIT, J, rotation
 from .errors import AuvsymError
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
@@ -148,11 +148,8 @@ class FleetStep:
                  ("tau_prev", 6 * n), ("tau_changes", 6 * n), ("sw_last", 6 * n), ("sw_longest", 6 * n),
                  ("c_prev", 3 * n), ("refs_prev", 9 * n if self.distributed else 0), ("force_prev", 6 * n),
                  ("v3", len(lyapunov_jumps.STATE))]
-        self.slices, k = {}, 0
-        for name, size in sizes:
-            self.slices[name] = slice(k, k + size)
-            k += size
-        self.nz = k
+        self.slices = _layout(sizes)
+        self.nz = sum(size for _, size in sizes)
         self.nw = 6 * n + 3 * self.n_edges  # force noise, measurement noise per directed edge
         rec = [("eta", 6), ("nu", 6), ("tau", 6), ("q_tau", 6), ("e1", 3), ("e2", 3), ("e_v", 6)]
         if self.distributed:
@@ -387,8 +384,10 @@ class FleetStep:
         of a quantizer that is off)."""
         m, q = self.scenario.measurement, self.scenario.input
         # the doubles constant parameters fold to in the quantizers: the same bits
-        log = [float(v) for v in log_constants(m.sigma, m.u0)] if m.kind == "logarithmic" else [0.0] * 4
-        band = [float(v) for v in hysteresis_constants(q.delta)] if q.kind == "hysteresis" else [0.0] * 3
+        log = ([float(v) for v in log_constants(m.sigma, m.u0)] if m.kind == "logarithmic"
+               else [0.0] * len(LOG_CONSTANTS))
+        band = ([float(v) for v in hysteresis_constants(q.delta)] if q.kind == "hysteresis"
+                else [0.0] * len(HYSTERESIS_CONSTANTS))
         return np.r_[self.scenario.gains_vector(), m.sigma, m.u0, log, band]
 
     def initial_state(self, x0=None):
@@ -491,13 +490,13 @@ class MappedFleetStep(FleetStep):
 
         Under the hysteresis quantizer a new level is computed only on the
         channels that leave their band (`auvsym.quantizers.hysteresis_update`,
-        a conditional mapped over the channels); the output is
+        a conditional called once a channel); the output is
         `hysteresis_step`'s, bit for bit."""
         sc = self.scenario
         tau, q_prev, wf, peak, sw = (ca.SX.sym(s, 6) for s in ("tau", "q_prev", "wf", "peak", "sw"))
-        delta, u_min = ca.SX.sym("delta"), ca.SX.sym("u_min")
         inp = sc.input
         if inp.kind == "hysteresis":
+            delta, u_min = ca.SX.sym("delta"), ca.SX.sym("u_min")
             hold = ca.Function("hysteresis_hold", [tau, q_prev, delta, u_min],
                                list(hysteresis_hold(tau, q_prev, delta, u_min)))
             mag = ca.SX.sym("magnitude", 6)
@@ -581,8 +580,7 @@ class MappedFleetStep(FleetStep):
         six = lambda v: ca.reshape(v, 6, n)  # noqa: E731
         Force, Q, Peak, Sw = self._actuation().map(n, "serial")(Tau, six(zd[D["q"]]), six(w[0:6 * n]),
                                                                 six(zd[D["tau_peak"]]), six(zd[D["switches"]]),
-                                                                gains[GAINS.index("delta")],
-                                                                gains[GAINS.index("tau_min")], band)
+                                                                gains[GAIN["delta"]], gains[GAIN["tau_min"]], band)
         X_next = self._plant_all(X, Force)
         e1 = ca.SX.sym("e1", 3)
         # |e1_i| as the ledger's `_agent_norms` forms it (the same expression, the same bits)

@@ -19,10 +19,10 @@ import functools
 import casadi as ca
 import numpy as np
 
-__all__ = ["log_quantize", "log_constants", "LOG_CONSTANTS", "log_levels", "log_level_index", "hysteresis_step", "hysteresis_branches",
-           "hysteresis_levels", "hysteresis_hold", "hysteresis_update", "hysteresis_constants",
-           "HYSTERESIS_CONSTANTS",
-           "hysteresis_literal", "numeric_log_quantize", "numeric_hysteresis"]
+__all__ = ["log_quantize", "log_constants", "LOG_CONSTANTS", "log_levels", "log_level_index",
+           "hysteresis_step", "hysteresis_branches", "hysteresis_levels", "hysteresis_hold", "hysteresis_update",
+           "hysteresis_constants", "HYSTERESIS_CONSTANTS", "hysteresis_literal", "numeric_log_quantize",
+           "numeric_hysteresis"]
 
 
 # ----- logarithmic quantizer, eq. (7) ------------------------------------

@@ -286,15 +286,19 @@ class _Pipeline:
         zd, zl = sim.dynamics_state(z), sim.ledger_state(z)
         bad = sim.dynamics_slices["bad"].start
         done, pending, flip = 0, None, 0
+
+        def collect():  # the running ledger's state after its chunk, its samples kept
+            zl, kept, text = pending.result()
+            samples.keep(kept, text, done)
+            return zl
+
         # leaving the block (also on an exception or an interrupt) waits for a running ledger
         with concurrent.futures.ThreadPoolExecutor(1) as pool:
             while done + k <= steps:
                 w = noise(k)
                 zd_end, u = self.dynamics[flip](zd, w)
                 if pending is not None:
-                    zl, kept, text = pending.result()
-                    samples.keep(kept, text, done)
-                    pending = None
+                    zl, pending = collect(), None
                 if zd_end[bad] >= 0:  # this chunk's ledger is not run: the step by step rerun records it
                     z = sim.join_state(zd, zl)
                     return z, done, _retrace(sim, step, z, w, done, int(zd_end[bad]), save_every, samples.saved)
@@ -303,8 +307,7 @@ class _Pipeline:
                 done += k
                 flip ^= 1
             if pending is not None:
-                zl, kept, text = pending.result()
-                samples.keep(kept, text, done)
+                zl = collect()
         return sim.join_state(zd, zl), done, None
 
 

@@ -70,8 +70,8 @@ def write_outputs(result, out_dir):
             blocks.append(arr.reshape(arr.shape[0], -1))
     # the two side by side: zlib releases the GIL while the CSV is formatted
     # (on paper's 60 s, 0.4 instead of 0.7 s); both finish before the summary
-    body = result.csv_body
-    if body is None or body.count("\n") != data["t"].size:  # not formatted during the run (or not all of it)
+    body = result.csv_body  # formatted during the run, unless it was not (or not all of it)
+    if body is not None and body.count("\n") != data["t"].size:
         body = None
 
     def csv(f):

@@ -27,8 +27,7 @@ from .errors import AuvsymRuntimeError
 
 __all__ = ["CompilerError", "C_FLAGS", "GENERATED_C_FLAGS", "JIT_FLAGS", "find_compiler",
            "compiler_available", "run_compiler", "compile_function", "compile_functions", "cached_library",
-           "cache_dir",
-           "cpu_identity"]
+           "cache_dir", "cpu_identity"]
 
 #: Flags of hand-written C (the controller's API, its test bench): strict.
 C_FLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror"]
