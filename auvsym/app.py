@@ -110,7 +110,9 @@ def compile_controllers(scenario, build_dir=None, controller=None):
     by path and a linker binds one symbol name to one library. A user's
     controller is named by its file's SHA-256 the same way. The libraries
     are loaded from the compile cache (`auvsym.toolchain.cached_library`), so
-    a second run, in any process, compiles nothing.
+    a second run, in any process, compiles nothing. Each holds the generated
+    controller function alone (``compile_shared(..., api=False)``): the same
+    library, and the same compiled chunks linked to it, for every tuning.
 
     Parameters
     ----------
@@ -141,7 +143,9 @@ def compile_controllers(scenario, build_dir=None, controller=None):
             # one C symbol per vehicle: a chunk compiled against several libraries
             # would otherwise bind every agent to the first library's controller
             gen = generate(scenario, agent=agents[0], out_dir=out, prefix=prefix, controller=controller)
-            so = str(compile_shared(gen, cached=True))  # a stable path: chunks linked to it are cached too
+            # the controller function alone (no API, which carries the scenario's gains), at a stable path:
+            # chunks linked to it are cached too, for every tuning
+            so = str(compile_shared(gen, cached=True, api=False))
         f = ca.external(gen.prefix, so)
         libraries.append(so)
         for i in agents:

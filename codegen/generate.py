@@ -186,7 +186,7 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller
     }
 
 
-def compile_shared(gen, check=True, cached=False, cache=True):
+def compile_shared(gen, check=True, cached=False, cache=True, api=True):
     """Build ``<prefix>.so`` from the generated C and the API with the system
     compiler (strict flags, warnings are errors) and check that
     ``casadi.external`` loads it and agrees with the CasADi Function.
@@ -203,6 +203,13 @@ def compile_shared(gen, check=True, cached=False, cache=True):
         against it is cached too) instead of its copy in ``gen.out_dir``.
     cache : bool
         Use the cache at all (False: always compile, e.g. to time it).
+    api : bool
+        Link the API (``<prefix>_api.c``) in. Without it the library,
+        ``<prefix>_core.so``, holds the generated controller function alone:
+        the same for every tuning (the API carries the scenario's gains,
+        ``<prefix>_scenario_gains``), which is what a simulation links its
+        compiled chunks against, so that a sweep over delta or a gain loads
+        them from the cache too.
 
     Returns
     -------
@@ -213,10 +220,11 @@ def compile_shared(gen, check=True, cached=False, cache=True):
     ------
     CompilerError
     """
-    so = gen.out_dir / f"{gen.prefix}.so"
-    sources = ((gen.files["c"], GENERATED_C_FLAGS), (gen.files["api_c"], C_FLAGS))
+    so = gen.out_dir / (f"{gen.prefix}.so" if api else f"{gen.prefix}_core.so")
+    sources = ((gen.files["c"], GENERATED_C_FLAGS), *([(gen.files["api_c"], C_FLAGS)] if api else []))
+    headers = (gen.files["h"], *([gen.files["api_h"]] if api else []))
     key = "\0".join([*(f"{' '.join(flags)}\0{src.read_text()}" for src, flags in sources),
-                     gen.files["h"].read_text(), gen.files["api_h"].read_text(), find_compiler()])
+                     *(h.read_text() for h in headers), find_compiler()])
 
     def build(target):
         objs = []

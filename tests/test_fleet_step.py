@@ -234,7 +234,7 @@ def test_a_second_compile_of_the_controllers_comes_from_the_cache(tmp_path, monk
     sc = heterogeneous(tmp_path)  # two vehicle types: two libraries
     first = compile_controllers(sc, tmp_path / "a")
     calls = len(log.read_text().splitlines())
-    assert calls == 6  # per library: two objects and a link
+    assert calls == 4  # per library: the controller's object and a link (no API: it carries the gains)
     second = compile_controllers(sc, tmp_path / "b")
     assert len(log.read_text().splitlines()) == calls
     assert first.libraries == second.libraries and len(set(first.libraries)) == 2
@@ -366,4 +366,25 @@ def test_a_sweep_compiles_its_chunks_once_and_each_point_runs_its_own_numbers(tm
     piped = simulate(other, jit=True, duration=0.2)
     assert len(compiler_log.read_text().splitlines()) == compiles  # nothing compiled
     _same_run(piped, simulate(other, jit=False, duration=0.2))
+    assert not np.array_equal(piped.data["tau"], first.data["tau"])
+
+
+@needs_cc
+def test_other_gains_share_the_controller_library_and_the_compiled_chunks(tmp_path, monkeypatch, compiler_log):
+    # with the generated C controllers in the loop (what `auvsym sweep` runs):
+    # a point with other delta and k_ev builds no controller library and no
+    # chunk, and runs its own numbers
+    monkeypatch.setenv("AUVSYM_CACHE", str(tmp_path / "cache"))
+    base = load_scenario("paper")
+    other = base.with_values({"quantizer.input.delta": 0.5, "gains.k_ev": 250.0})
+    first = _c_run(base, tmp_path, duration=0.2)(True)
+    compiles = len(compiler_log.read_text().splitlines())
+    assert compiles == 4  # the controller (an object and a link), then the two chunks
+    c_other = compile_controllers(other, tmp_path / "other")
+    assert c_other.libraries == compile_controllers(base, tmp_path / "base").libraries
+    run = lambda jit: simulate(other, list(c_other.functions), "c", libraries=list(c_other.libraries),  # noqa: E731
+                               jit=jit, duration=0.2)
+    piped = run(True)
+    assert len(compiler_log.read_text().splitlines()) == compiles  # nothing compiled
+    _same_run(piped, run(False))
     assert not np.array_equal(piped.data["tau"], first.data["tau"])
