@@ -21,7 +21,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from .files import output_dir
+from .files import DEFAULT_ROOT, output_dir
 from .scenario import Scenario, load_scenario
 from .simulation import DivergenceError, plan
 from .simulation import simulate as _simulate
@@ -85,7 +85,7 @@ def user_controller(controller):
 def default_out(scenario, kind=None):
     """``auvsym-out/<name>[/<kind>]``: the default output directory (a
     scenario name is never a path: it matches the name grammar)."""
-    out = Path("auvsym-out") / load(scenario).name
+    out = Path(DEFAULT_ROOT) / load(scenario).name
     return out / kind if kind else out
 
 
@@ -250,13 +250,21 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
     -------
     CodegenResult
     """
-    from .codegen import compile_shared, generate
+    from .codegen import CompilerError, check_request, compile_shared, find_compiler, generate
     scenario = load(scenario)
     controller = user_controller(controller)
+    check_request(scenario, agent, prefix)
     out = Path(out) if out is not None else default_out(scenario, "codegen")
     with output_dir(out):  # held from generating to compiling
         gen = generate(scenario, agent=agent, out_dir=out, prefix=prefix, controller=controller)
-        return CodegenResult(gen, compile_shared(gen) if compile else None)
+        if not compile:
+            return CodegenResult(gen, None)
+        find_compiler()  # none: the sources and their manifest stay, for a machine that has one
+        try:
+            return CodegenResult(gen, compile_shared(gen))
+        except CompilerError:  # the compiler ran and failed: the manifest must not vouch for that code
+            gen.files["manifest"].unlink(missing_ok=True)
+            raise
 
 
 def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, progress=None, notify=None,
@@ -285,6 +293,8 @@ def report(scenario, out=None, samples=10_000, seed=0, sweep_duration=20.0, prog
     """
     from .errors import OutputError
     from .reports import MARKER, check_out_dir, prepare_out_dir
+    from .sweep import check_main_guard
+    check_main_guard()  # its sweeps start a local cluster: refused before anything is written
     scenario = load(scenario)
     out = Path(out) if out is not None else default_out(scenario)
     if not check_out_dir(out):
@@ -314,7 +324,9 @@ def sweep(scenario, sets=(), monte_carlo=0, seed=0, duration=None, scheduler="lo
     -------
     auvsym.sweep.SweepResult
     """
-    from .sweep import Axis, SweepDefinition, run_sweep
+    from .sweep import Axis, SweepDefinition, check_main_guard, run_sweep
+    if scheduler == "local":
+        check_main_guard()
     axes = tuple(a if isinstance(a, Axis) else Axis.parse(a) for a in sets)
     definition = SweepDefinition(load(scenario), axes, monte_carlo, seed, duration)
     return run_sweep(definition, out, scheduler, workers, progress, notify)

@@ -14,7 +14,7 @@ import os
 from .errors import AuvsymError
 
 __all__ = ["BudgetError", "Estimate", "estimate_simulation", "estimate_verification",
-           "available_memory", "LONG_RUN_S", "MAX_STEPS", "FALSIFY_STARTS"]
+           "estimate_sweep", "available_memory", "LONG_RUN_S", "MAX_STEPS", "FALSIFY_STARTS"]
 
 #: Optimizer starts per attacked inequality of ``verify`` by default
 #: (`auvsym.verification.falsify`): 8 x 4 inequalities cost about 5 s on
@@ -38,6 +38,9 @@ _MAPPED_BASE, _MAPPED_AGENT, _MAPPED_COMPILE_S = 150e6, 50e3, 3.0
 _STEP_S_VM, _STEP_S_COMPILED = 40e-6, 4e-6
 #: Verification: bytes and seconds per agent per fleet sample.
 _VERIFY_BYTES, _VERIFY_S = 4e3, 30e-6
+#: Cost of one sweep point beyond its stepping (a task's hand-over, the
+#: admissibility checks, the row), s.
+_POINT_S = 0.5
 
 
 class BudgetError(AuvsymError):
@@ -126,6 +129,22 @@ def estimate_simulation(n, steps, save_every, compiled, key="simulation"):
     seconds = _MAPPED_COMPILE_S + (_STEP_S_COMPILED if compiled else _STEP_S_VM) * n * steps
     est = Estimate(f"simulation of {n} agents, {steps:.4g} steps, {saved:.4g} saved samples", memory, seconds)
     return _check(est, key)
+
+
+def estimate_sweep(n, steps, save_every, points, workers, key="sweep"):
+    """Estimate a sweep of `points` runs of `steps` each on `workers`
+    single-threaded workers (the compiled chunk built once per worker);
+    raise `BudgetError` if one run cannot fit in memory (`estimate_simulation`).
+
+    Returns
+    -------
+    Estimate
+    """
+    run = estimate_simulation(n, steps, save_every, True, key)
+    per_point = run.seconds - _MAPPED_COMPILE_S + _POINT_S
+    seconds = _MAPPED_COMPILE_S + points * per_point / max(1, workers)
+    return Estimate(f"sweep of {points} runs of {n} agents and {steps:.4g} steps each on {workers} workers",
+                    run.memory_bytes * workers, seconds)
 
 
 def estimate_verification(n, samples, key="samples"):

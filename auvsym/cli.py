@@ -19,6 +19,7 @@ from . import app, load
 from .budget import FALSIFY_STARTS
 from .errors import AuvsymError, AuvsymRuntimeError
 from .files import json_text
+from .validation import printable
 from .integrators import INTEGRATORS
 
 __all__ = ["main", "EXIT_OK", "EXIT_FINDING", "EXIT_USAGE", "EXIT_RUNTIME"]
@@ -350,7 +351,7 @@ def main(argv=None):
         print(f"auvsym: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except AuvsymRuntimeError as exc:
-        print(f"auvsym: failed: {exc}", file=sys.stderr)
+        print(f"auvsym: failed: {printable(exc, newlines=True)}", file=sys.stderr)
         return EXIT_RUNTIME
     except KeyboardInterrupt as exc:
         sig = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
@@ -374,7 +375,8 @@ def main(argv=None):
 
 
 def _one_line(exc):
-    return " ".join(str(exc).split())
+    """The message on one line, safe for a terminal (`auvsym.validation.printable`)."""
+    return printable(" ".join(str(exc).split()))
 
 
 if __name__ == "__main__":

@@ -35,9 +35,10 @@ class FileValueError(AuvsymError):
     """
 
     def __init__(self, source, key, value, reason):
-        from .validation import short_repr
+        from .validation import printable, short_repr
         self.source, self.key, self.value, self.reason = source, key, value, reason
-        super().__init__(f"{source}: {key} = {short_repr(value)}: {reason}")
+        # the file's path and a key read from it (an unknown key) are file text: escaped for a terminal
+        super().__init__(f"{printable(source)}: {printable(key)} = {short_repr(value)}: {reason}")
 
 
 class ScenarioError(FileValueError):

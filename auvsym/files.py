@@ -21,6 +21,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import stat
 import tempfile
 import threading
@@ -30,14 +31,16 @@ from pathlib import Path
 import numpy as np
 
 from .errors import AuvsymRuntimeError, OutputError
+from .validation import short_repr
 
-__all__ = ["INPUT_MAX_BYTES", "LOCK_NAME", "read_input", "atomic_write", "output_dir",
-           "sha256_file", "json_text", "plain", "digest"]
+__all__ = ["INPUT_MAX_BYTES", "LOCK_NAME", "DEFAULT_ROOT", "read_input", "atomic_write", "output_dir",
+           "sha256_file", "json_text", "plain", "digest", "open_append"]
 
 #: Largest scenario or vehicle file read, in bytes.
 INPUT_MAX_BYTES = 4 * 1024 * 1024
 #: The lock file of an output directory.
 LOCK_NAME = ".auvsym.lock"
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
 _HELD, _HELD_LOCK = {}, threading.Lock()  # directory -> [lock fd, times this process holds it]
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
@@ -168,16 +171,39 @@ def sha256_file(path):
     return h.hexdigest()
 
 
+#: The default output tree (``auvsym-out/<scenario>/<command>``).
+DEFAULT_ROOT = "auvsym-out"
+
+
+def _links(path):
+    """The components of `path` that are symbolic links and that auvsym does
+    not take from the user: the directory itself, and every component of a
+    path in the default tree (`DEFAULT_ROOT`, which auvsym names itself)."""
+    parts = path.parts
+    own = len(parts) if (not path.is_absolute() and parts and parts[0] == DEFAULT_ROOT) else 1
+    return [Path(*parts[:k]) for k in range(len(parts) - own + 1, len(parts) + 1)
+            if Path(*parts[:k]).is_symlink()]
+
+
 def _check_dir(path, option):
-    if path.exists() and not path.is_dir():
-        raise OutputError(f"{option} {str(path)!r}: exists and is not a directory")
+    name = short_repr(str(path))
+    try:
+        links = _links(path)
+        exists = path.exists()
+    except OSError as exc:  # a name too long, a loop of links
+        raise OutputError(f"{option} {name}: cannot be used ({exc.strerror or exc})") from None
+    if links:
+        raise OutputError(f"{option} {name}: {short_repr(str(links[0]))} is a symbolic link, which auvsym "
+                          f"never writes through; name the directory it points to, or remove the link")
+    if exists and not path.is_dir():
+        raise OutputError(f"{option} {name}: exists and is not a directory")
     try:
         path.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(dir=path, prefix=".write-test-")
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise OutputError(f"{option} {str(path)!r}: cannot write there ({exc.strerror or exc})") from None
+        raise OutputError(f"{option} {name}: cannot write there ({exc.strerror or exc})") from None
 
 
 @contextlib.contextmanager
@@ -226,20 +252,71 @@ def output_dir(path, option="output directory"):
 
 
 def _lock(path, option):
-    """Open ``path/LOCK_NAME`` and take its exclusive lock; the open fd."""
+    """Open ``path/LOCK_NAME`` and take its exclusive lock; the open fd.
+
+    The lock file is opened without following a link (``O_NOFOLLOW``) and
+    must be a regular file with one name: a planted symbolic or hard link is
+    refused, never truncated or written through."""
+    lock = path / LOCK_NAME
     try:
-        fd = os.open(path / LOCK_NAME, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | _CLOEXEC, 0o644)
     except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OutputError(f"{option} {str(path)!r}: its lock file {LOCK_NAME} is a symbolic link, which "
+                              f"auvsym never writes through; remove it") from None
         raise OutputError(f"{option} {str(path)!r}: cannot create the lock file ({exc.strerror})") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+        os.close(fd)
+        what = _kind(info.st_mode) if not stat.S_ISREG(info.st_mode) else f"a file with {info.st_nlink} hard links"
+        raise OutputError(f"{option} {str(path)!r}: its lock file {LOCK_NAME} is {what}, which auvsym never "
+                          f"writes to; remove it")
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
-        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip()
         os.close(fd)
+        holder = holder if holder.isdigit() else "unknown"  # a pid, or nothing from the file reaches the terminal
         raise OutputError(f"{option} {str(path)!r}: in use by another auvsym run (pid {holder}); "
                           f"wait for it to finish or choose another output directory") from None
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    _remove_stale_temporaries(path)
+    return fd
+
+
+#: What `atomic_write` and `_check_dir` name their temporaries.
+_TEMPORARY = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp|\.write-test-[A-Za-z0-9_]{8}")
+
+
+def _remove_stale_temporaries(path):
+    """Remove the temporaries a killed run left in `path` (`atomic_write`'s
+    ``.<name>.XXXXXXXX.tmp``): the caller holds the directory's lock, so no
+    other run is writing one. Directories are left; ``unlink`` removes a
+    link itself, never what it points to."""
+    with contextlib.suppress(OSError), os.scandir(path) as entries:
+        for entry in entries:
+            if _TEMPORARY.fullmatch(entry.name) and not entry.is_dir(follow_symlinks=False):
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)
+
+
+def open_append(path):
+    """A file descriptor of `path` opened for appending, never through a link
+    (``O_NOFOLLOW``; a file with another hard link is refused too).
+
+    Raises
+    ------
+    auvsym.errors.AuvsymRuntimeError
+    """
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | _CLOEXEC, 0o644)
+    except OSError as exc:
+        raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+        os.close(fd)
+        raise AuvsymRuntimeError(f"cannot write {path}: not a regular file with one name (a link?)")
     return fd
 
 

@@ -46,6 +46,7 @@ from .toolchain import compile_function, compile_functions, compiler_available
 
 __all__ = ["FleetStep", "MappedFleetStep", "SANITY", "PAIRWISE_MAX", "block_length"]
 
+_DBL_MAX = float(np.finfo(float).max)
 #: States beyond these are divergence: |e1_i| (m), |nu_i| (m/s, rad/s).
 SANITY = {"e1": 1e4, "nu": 1e3}
 #: Most steps of a block (`FleetStep.block_runner`): its noise input is nw x length.
@@ -78,8 +79,12 @@ def out_of_bounds(x, tau, e1_norm):
     velocity or force, ``|e1| > SANITY["e1"]``, ``|nu| > SANITY["nu"]``, or
     ``|pitch| >= PITCH_LIMIT``), else 0: the divergence test of
     `auvsym.simulation`, evaluated inside the step at every step."""
+    # a NaN or an infinity anywhere makes the sum NaN or infinite, and then
+    # |sum| <= DBL_MAX false: a comparison CasADi cannot fold (x - x == 0 it
+    # folds to the constant 1, which would never flag a NaN)
     total = ca.sum1(x) + ca.sum1(tau)
-    return ca.logic_or(ca.logic_or(ca.logic_not(total - total == 0), e1_norm > SANITY["e1"]),
+    finite = ca.fabs(total) <= _DBL_MAX
+    return ca.logic_or(ca.logic_or(ca.logic_not(finite), e1_norm > SANITY["e1"]),
                        ca.logic_or(ca.norm_2(x[6:12]) > SANITY["nu"], ca.fabs(x[4]) >= PITCH_LIMIT))
 
 

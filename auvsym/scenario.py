@@ -28,7 +28,7 @@ from .reference import Reference, parse_expression
 from .validation import REQUIRED, TableReader, check_name
 from .vehicle import load_vehicle, resolve_vehicle
 
-__all__ = ["Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
+__all__ = ["check_horizon", "Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
            "ObserverSettings", "SimulationSettings", "Disturbance", "Scenario",
            "load_scenario", "builtin_scenarios", "scenario_to_toml", "validated", "INTEGRATORS"]
 
@@ -441,6 +441,20 @@ def _expressions(t, key, default):
         except ExpressionError as exc:
             raise ScenarioError(t.src, f"{t.key(key)}[{k}]", text, str(exc)) from None
     return tuple(value)
+
+
+def check_horizon(scenario, duration):
+    """Check the scenario's reference over ``[0, duration]`` (a run longer or
+    shorter than the scenario's own, e.g. ``--duration``), as loading checks
+    it over the scenario's duration.
+
+    Raises
+    ------
+    ScenarioError
+        Not finite, or past the pitch limit, somewhere on that horizon.
+    """
+    if float(duration) != scenario.simulation.duration:
+        _check_reference(f"scenario {scenario.name!r} over {float(duration):g} s", scenario.reference, float(duration))
 
 
 def _check_reference(src, reference, duration):

@@ -25,6 +25,7 @@ from .evaluation import Buffered
 from .fleet_step import SANITY, MappedFleetStep, block_length
 from .summary import ACCUMULATORS
 from .kinematics import PITCH_LIMIT
+from .scenario import check_horizon
 from .simulation_files import OUTPUT_FILES, check_outputs, csv_rows, write_outputs
 from .summary import Divergence, SimulationResult, build_summary
 from .toolchain import compiler_available
@@ -141,6 +142,7 @@ def plan(scenario, duration=None, dt=None, save_every=None, jit=None, compiled=F
     steps_exact = duration / dt
     if not steps_exact >= 0.5:
         raise AuvsymError(f"duration {duration!r} s is shorter than one control period dt = {dt!r} s")
+    check_horizon(scenario, duration)
     save_every = save_every or max(1, int(round(0.01 / dt)))
     if jit is None:  # the compiled C controllers: always (the mapped chunk compiles in about 1.5 s);
         # the CasADi Functions: from JIT_MIN_STEPS, where compiling pays for itself
@@ -214,7 +216,7 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     # the accumulators are those of the last complete chunk: so is the step count
     summary = build_summary(scenario, sim, data, acc, done, wall, False, Divergence(k_bad * dt, agent, what))
     who = f"agent {agent}" if agent else "the fleet"
-    raise DivergenceError(f"simulation diverged at t = {k_bad * dt:.6g} s, {who}: {what}",
+    raise DivergenceError(f"simulation diverged at step {k_bad} (t = {k_bad * dt:.6g} s), {who}: {what}",
                           SimulationResult(scenario, data, summary, False))
 
 

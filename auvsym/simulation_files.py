@@ -67,7 +67,7 @@ def write_outputs(result, out_dir):
             blocks.append(arr[:, None])
         else:
             cols += [f"{name}_{i + 1}_{c}" for i in range(arr.shape[1]) for c in range(arr.shape[2])]
-            blocks.append(arr.reshape(arr.shape[0], -1))
+            blocks.append(arr.reshape(arr.shape[0], arr.shape[1] * arr.shape[2]))  # also with no sample
     # the two side by side: zlib releases the GIL while the CSV is formatted
     # (on paper's 60 s, 0.4 instead of 0.7 s); both finish before the summary
     body = result.csv_body  # formatted during the run, unless it was not (or not all of it)

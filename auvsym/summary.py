@@ -154,6 +154,8 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
         window = data["t"] >= 0.9 * step.duration - 0.5 * step.dt
         ss[METRICS.index("formation_error_max")] = (data["formation_error_max"][window].max()
                                                     if window.any() else float("nan"))
+    if not completed:  # the window was not run to its end: no steady state (null, never 0 = perfect)
+        ss[:] = float("nan")
     final = Metrics.of(float("nan") if empty else data[name][-1] for name in METRICS)
     centroid_literal = (float("nan") if empty else float(np.linalg.norm(
         np.mean(data["eta"][-1, :, 0:3], axis=0) - scenario.reference.evaluate(data["t"][-1])[0][0, 0:3])))

@@ -23,6 +23,7 @@ This module ties the core to ``auvsym.verification`` (admissibility) and
 ``auvsym.reports`` (figures), like `auvsym.app`.
 """
 
+import contextlib
 import dataclasses
 import functools
 import itertools
@@ -33,15 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
+from .budget import LONG_RUN_S, estimate_sweep
 from .errors import AuvsymError, AuvsymRuntimeError, ScenarioError
 from .files import digest as content_digest, output_dir
 from .scenario import Scenario
 from .summary import METRICS, convergence_time
-from .sweep_files import ROW_COLUMNS, SweepFiles, aggregate
+from .sweep_files import ROW_COLUMNS, STATUSES, SweepFiles, aggregate
 
 __all__ = ["Axis", "Point", "SweepDefinition", "SweepResult", "parse_values", "perturbed", "run_point",
-           "run_points", "run_sweep", "report_sweeps", "cluster", "check_scheduler", "BOX", "METRIC_COLUMNS",
-           "SWEEP_FORMAT"]
+           "run_points", "run_sweep", "report_sweeps", "cluster", "check_scheduler", "check_workers",
+           "check_main_guard",
+           "unguarded_main_call", "BOX", "METRIC_COLUMNS", "SWEEP_FORMAT"]
 
 #: Version of the sweep's definition and row layout (part of every digest).
 SWEEP_FORMAT = 2
@@ -52,7 +55,8 @@ BOX = {"position": 1.0, "attitude": 0.05, "velocity": 0.05}
 #: Most points of one sweep.
 MAX_POINTS = 100_000
 #: A scheduler address (``--scheduler``).
-SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://[A-Za-z0-9.\-]+:[0-9]{1,5}|(tcp|tls)://\[[0-9A-Fa-f:]+\]:[0-9]{1,5}")
+#: (tcp only: a tls:// scheduler needs certificates, which auvsym does not configure)
+SCHEDULER_ADDRESS = re.compile(r"tcp://(?:[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>[0-9]{1,5})")
 #: The metrics of a row, in column order (steady state: maxima over the last
 #: 10 % of the horizon; final: at the end).
 METRIC_COLUMNS = (tuple(f"steady_{m}" for m in METRICS) + tuple(f"final_{m}" for m in METRICS)
@@ -79,13 +83,13 @@ def parse_values(text, key="--set"):
     try:
         if text.startswith("log:"):
             a, b, n = text[4:].split(":")
-            a, b, n = float(a), float(b), int(n)
+            a, b, n = float(a), float(b), _count(n, bad)
             if not (a > 0 and b > 0):
                 raise bad("a log range needs positive ends")
             values = np.geomspace(a, b, n)
         elif ":" in text:
             a, b, n = text.split(":")
-            values = np.linspace(float(a), float(b), int(n))
+            values = np.linspace(float(a), float(b), _count(n, bad))
         else:
             values = np.array([float(v) for v in text.split(",")])
     except ValueError:
@@ -95,6 +99,14 @@ def parse_values(text, key="--set"):
     if not np.isfinite(values).all():
         raise bad("values must be finite")
     return tuple(float(v) for v in values)
+
+
+def _count(text, bad):
+    """The point count ``n`` of a range, checked before any array is built."""
+    n = int(text)
+    if not 1 <= n <= MAX_POINTS:
+        raise bad(f"from 1 to {MAX_POINTS} values")
+    return n
 
 
 @dataclasses.dataclass(frozen=True)
@@ -382,10 +394,87 @@ def _report_row(kind, key, r):
                                             "bits_float64_per_link")} if kind == "sigma" else {})}
 
 
+def check_workers(scheduler, workers):
+    """The local cluster's worker count: `workers`, or one per core; raise
+    `AuvsymError` for more than there are cores (the workers are
+    single-threaded and CPU-bound: more only share the cores). For a remote
+    scheduler the count is its own (returned as 1 for estimates)."""
+    import os
+    cores = os.cpu_count() or 1
+    if scheduler != "local":
+        return 1
+    if workers is not None and not (isinstance(workers, int) and 1 <= workers <= cores):
+        raise AuvsymError(f"--workers {workers!r}: from 1 to {cores} (the cores of this machine) for a local "
+                          f"cluster")
+    return workers or cores
+
+
+def _estimate(definition, points, workers):
+    """The sweep's cost (`auvsym.budget.estimate_sweep`) at its duration and dt."""
+    sim = definition.scenario.simulation
+    duration = definition.duration or sim.duration
+    return estimate_sweep(definition.scenario.n, duration / sim.dt, max(1, int(round(0.01 / sim.dt))), points,
+                          workers, key=f"sweep of {points} points of {duration:g} s at dt {sim.dt:g} s")
+
+
 def check_scheduler(scheduler):
     """Raise `AuvsymError` unless `scheduler` is ``"local"`` or a ``tcp://host:port`` address."""
-    if scheduler != "local" and not SCHEDULER_ADDRESS.fullmatch(str(scheduler)):
-        raise AuvsymError(f"--scheduler {str(scheduler)[:100]!r}: 'local' or an address tcp://host:port")
+    address = SCHEDULER_ADDRESS.fullmatch(str(scheduler))
+    if scheduler != "local" and not (address and 1 <= int(address["port"]) <= 65535):
+        raise AuvsymError(f"--scheduler {str(scheduler)[:100]!r}: 'local' or an address tcp://host:port "
+                          f"(tls:// needs certificates, which auvsym does not configure)")
+
+
+def unguarded_main_call():
+    """``(script, line)`` if this call comes from the top level of the main
+    script outside an ``if __name__ == "__main__":`` block, else None.
+
+    Dask's local worker processes start by multiprocessing's "spawn", which
+    runs the main script again in each of them (as ``__mp_main__``): a call
+    at its top level would start the cluster again in every worker. Found by
+    the frame of the main module's top-level code and the script's syntax
+    tree; a REPL, a notebook or an unreadable script give None.
+    """
+    import ast
+    import sys
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    frame = sys._getframe()
+    while frame is not None and not (frame.f_globals is getattr(main, "__dict__", None)
+                                     and frame.f_code.co_name == "<module>"):
+        frame = frame.f_back
+    if path is None or frame is None:
+        return None
+    try:
+        tree = ast.parse(Path(path).read_bytes())
+    except (OSError, SyntaxError, ValueError):
+        return None
+    line = frame.f_lineno
+    for node in tree.body:
+        if isinstance(node, ast.If) and _is_main_test(node.test) and node.lineno <= line <= node.end_lineno:
+            return None
+    return path, line
+
+
+def check_main_guard():
+    """Raise `AuvsymError` if `unguarded_main_call`: one line naming the
+    script and the line, before a local cluster is started (and before a
+    command that will start one writes anything)."""
+    unguarded = unguarded_main_call()
+    if unguarded:
+        raise AuvsymError(f"{unguarded[0]}, line {unguarded[1]}: starts a local Dask cluster from the script's "
+                          f"top level, and Dask's worker processes run the script again; put the calls under "
+                          f"'if __name__ == \"__main__\":'")
+
+
+def _is_main_test(test):
+    """Whether `test` is ``__name__ == "__main__"`` (either way round)."""
+    import ast
+    if not (isinstance(test, ast.Compare) and len(test.ops) == 1 and isinstance(test.ops[0], ast.Eq)):
+        return False
+    sides = [test.left, test.comparators[0]]
+    return (any(isinstance(x, ast.Name) and x.id == "__name__" for x in sides)
+            and any(isinstance(x, ast.Constant) and x.value == "__main__" for x in sides))
 
 
 class cluster:
@@ -402,10 +491,15 @@ class cluster:
         import os
 
         from distributed import Client, LocalCluster
+        if self.scheduler == "local":
+            check_main_guard()
         try:
             if self.scheduler == "local":
+                # no dashboard; Dask's scheduler still serves its health routes over HTTP: on a free
+                # loopback port, never a fixed one (8787) that another program may hold
                 self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                                            processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+                                            processes=True, dashboard_address=None, silence_logs=logging.ERROR,
+                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
                 self.client = Client(self.cluster)
             else:
                 self.client = Client(self.scheduler, timeout="10s")
@@ -453,12 +547,19 @@ def run_sweep(definition, out=None, scheduler="local", workers=None, progress=No
     from . import app
     say = notify or (lambda _: None)
     check_scheduler(scheduler)
+    workers = check_workers(scheduler, workers)
     out = Path(out) if out is not None else app.default_out(definition.scenario, "sweep")
     points = definition.points()
+    estimate = _estimate(definition, len(points), workers)  # refused here if one run cannot fit in memory
+    if estimate.seconds > LONG_RUN_S:
+        say(f"long run ahead: {estimate.describe()}")
     columns = [*ROW_COLUMNS[:4], *(a.key for a in definition.axes), *ROW_COLUMNS[4:], *METRIC_COLUMNS,
                "wall_time_s"]
-    with output_dir(out) as out:
-        files = SweepFiles(out, definition.to_dict(), definition.digest, columns, say)
+    with output_dir(out) as out, contextlib.ExitStack() as stack:
+        # a remote scheduler is reached before anything is written: one that cannot be leaves no sweep.json
+        client = stack.enter_context(cluster(scheduler, workers)) if scheduler != "local" else None
+        files = SweepFiles(out, definition.to_dict(), definition.digest, columns,
+                           {definition.key(p): (p.grid, p.draw) for p in points}, say)
         todo = [p for p in points if definition.key(p) not in files.done]
         say(f"sweep of {len(points)} points ({len(points) - len(todo)} already done) on "
             f"{'a local cluster' if scheduler == 'local' else scheduler}")
@@ -472,7 +573,8 @@ def run_sweep(definition, out=None, scheduler="local", workers=None, progress=No
                 eta = (time.perf_counter() - start) / done * (len(todo) - done)
                 progress(len(files.rows), len(points), failures[0], eta)
         if todo:
-            run_points(definition, todo, scheduler, workers, on_row)
+            client = client or stack.enter_context(cluster(scheduler, workers))
+            run_points(definition, todo, on_row=on_row, client=client)
         summary = _summary(definition, files.rows, scheduler, time.perf_counter() - start)
         figures = _figures(definition, summary, out)
         summary["figures"] = {k: p.name for k, p in figures.items()}
@@ -488,7 +590,7 @@ def _summary(definition, rows, scheduler, wall):
     return {"state": "complete", "scheduler": scheduler, "wall_time_s": wall,
             "versions": {"auvsym": __version__, "casadi": casadi.__version__, "dask": distributed.__version__},
             "totals": {"points": len(definition.points()), "rows": len(rows),
-                       **{s: statuses.count(s) for s in ("ok", "diverged", "inadmissible", "failed")}},
+                       **{s: statuses.count(s) for s in STATUSES}},
             "grid": aggregate(rows, definition.grid(), METRIC_COLUMNS)}
 
 

@@ -16,6 +16,7 @@ points. A changed definition starts a new sweep: the old files move to
 import csv
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -23,13 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import atomic_write, json_text, plain
+from .errors import AuvsymRuntimeError, OutputError
+from .files import atomic_write, json_text, open_append, plain
 
-__all__ = ["SweepFiles", "aggregate", "ROW_COLUMNS", "FILES"]
+__all__ = ["SweepFiles", "aggregate", "csv_cell", "ROW_COLUMNS", "FILES", "STATUSES"]
 
 #: The columns of a row after the swept keys.
 ROW_COLUMNS = ("key", "grid", "draw", "seed", "status", "reason", "sigma_max", "eq28_holds", "spectral_radius",
                "sampling_stable", "diverged_t", "diverged_agent")
+#: The statuses of a row.
+STATUSES = ("ok", "diverged", "inadmissible", "failed")
 #: The files of a sweep directory (figures aside).
 FILES = ("points.jsonl", "points.csv", "sweep.json")
 
@@ -46,19 +50,26 @@ class SweepFiles:
         Its digest.
     columns : sequence of str
         The CSV columns.
+    points : dict
+        ``key -> (grid, draw)`` of every point of the definition: a row read
+        back is kept only if it is one of them, once.
     notify : callable, optional
         ``notify(text)`` when an older sweep is moved aside.
     """
 
-    def __init__(self, out, definition, digest, columns, notify=None):
+    def __init__(self, out, definition, digest, columns, points, notify=None):
         self.out, self.digest, self.columns = Path(out), digest, list(columns)
-        self.definition = definition
+        self.definition, self.points = definition, points
         self.out.mkdir(parents=True, exist_ok=True)
         old = _definition_digest(self.out)
         leftover = old is None and any((self.out / name).exists() for name in FILES)
         if (old is not None and old != digest) or leftover:
             # a digest read back is a path component only if it is hex, as we write it
-            aside = _free(self.out / "previous" / (old[:16] if old else "unidentified"))
+            previous = self.out / "previous"
+            if previous.is_symlink() or (previous.exists() and not previous.is_dir()):
+                raise OutputError(f"{previous}: is not a directory (a link?); auvsym moves an older sweep "
+                                  f"there and never through a link: remove it")
+            aside = _free(previous / (old[:16] if old else "unidentified"))
             aside.mkdir(parents=True, exist_ok=True)
             for name in [*FILES, *(p.name for p in self.out.glob("*.png"))]:
                 if (self.out / name).exists():
@@ -78,19 +89,31 @@ class SweepFiles:
         return {r["key"] for r in self.rows}
 
     def _read_rows(self):
-        rows = []
+        """The rows of ``points.jsonl`` that are points of this definition,
+        each once; a torn last line, a line that is not UTF-8 or JSON, and a
+        row that is not one of `points` (or repeats one) are dropped."""
+        rows, seen = [], set()
         try:
-            lines = (self.out / "points.jsonl").read_text().splitlines()
+            lines = (self.out / "points.jsonl").read_bytes().splitlines()
         except OSError:
             return rows
         for line in lines:
             try:
-                row = json.loads(line)
-            except ValueError:  # a torn last line of an interrupted run
+                row = json.loads(line.decode("utf-8"))
+            except ValueError:  # a torn last line of an interrupted run, or not ours
                 continue
-            if isinstance(row, dict) and "key" in row:
+            if self._valid(row) and row["key"] not in seen:
+                seen.add(row["key"])
                 rows.append(row)
         return rows
+
+    def _valid(self, row):
+        if not (isinstance(row, dict) and isinstance(row.get("key"), str) and row["key"] in self.points):
+            return False
+        if (row.get("grid"), row.get("draw")) != self.points[row["key"]] or row.get("status") not in STATUSES:
+            return False
+        return all(v is None or isinstance(v, (str, bool, int)) or (isinstance(v, float) and math.isfinite(v))
+                   for v in row.values())
 
     def append(self, row):
         """Add a finished point's row to both row files."""
@@ -104,7 +127,7 @@ class SweepFiles:
         if header:
             w.writeheader()
         for r in rows:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in self.columns})
+            w.writerow({k: csv_cell(r.get(k)) for k in self.columns})
         return buf.getvalue()
 
     def write_summary(self, extra):
@@ -114,14 +137,34 @@ class SweepFiles:
         return content
 
 
+def csv_cell(value):
+    """A CSV cell of `value`: empty for None, and a text that a spreadsheet
+    would read as a formula (it starts with ``= + - @``, a tab or a carriage
+    return) prefixed with ``'``, as OWASP recommends; numbers stay numbers."""
+    if value is None:
+        return ""
+    if isinstance(value, str) and value[:1] in ("=", "+", "-", "@", "\t", "\r"):
+        return "'" + value
+    return value
+
+
 def _append(path, text):
-    """Append `text` by one write of a file opened for appending, then flush it to disk."""
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    """Append `text` by one write of a file opened for appending (never
+    through a link), then flush it to disk.
+
+    Raises
+    ------
+    auvsym.errors.AuvsymRuntimeError
+        The write failed (disk full, file size limit).
+    """
+    fd = open_append(path)
     try:
         data = text.encode()
         while data:
             data = data[os.write(fd, data):]
         os.fsync(fd)
+    except OSError as exc:
+        raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
     finally:
         os.close(fd)
 

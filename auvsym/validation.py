@@ -11,14 +11,18 @@ import math
 import reprlib
 import unicodedata
 
-__all__ = ["NAME_MAX", "NAME_GRAMMAR", "check_name", "short_repr", "c_comment_text",
+__all__ = ["NAME_MAX", "NAME_MAX_BYTES", "NAME_GRAMMAR", "check_name", "short_repr", "printable", "c_comment_text",
            "is_number", "MAGNITUDE_MAX", "TableReader", "REQUIRED"]
 
 #: Longest scenario or vehicle name, in characters.
 NAME_MAX = 64
+#: Longest scenario or vehicle name in UTF-8 bytes: a name is a path
+#: component (``auvsym-out/<name>``), and file systems count those in bytes
+#: (255 at most), not characters.
+NAME_MAX_BYTES = 128
 #: The documented grammar of scenario and vehicle names (README, docs).
-NAME_GRAMMAR = (f"1 to {NAME_MAX} characters: letters or digits (any script, NFC), '_', '.' or '-', "
-                "starting with a letter or digit")
+NAME_GRAMMAR = (f"1 to {NAME_MAX} characters and at most {NAME_MAX_BYTES} bytes in UTF-8: letters or digits "
+                "(any script, NFC), '_', '.' or '-', starting with a letter or digit")
 #: Largest magnitude accepted for a physical number of a scenario or vehicle
 #: file. Beyond it products of two such numbers overflow a double, so every
 #: value above this is refused instead of turning into inf mid-computation.
@@ -36,6 +40,18 @@ def short_repr(value, limit=_VALUE_CHARS):
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def printable(text, newlines=False):
+    """`text` safe to print on a terminal: every control, format or
+    separator character (ESC, CR, BEL, the bidirectional overrides such as
+    U+202E, ...) written as its Python escape (``\\x1b``, ``\\u202e``);
+    newlines kept with `newlines`."""
+    return "".join(ch if (ch == "\n" and newlines) or unicodedata.category(ch) not in _UNPRINTABLE
+                   else ascii(ch)[1:-1] for ch in str(text))
+
+
+_UNPRINTABLE = ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp")
+
+
 def _name_char(ch):
     return ch in "_.-" or unicodedata.category(ch)[0] in "LN"
 
@@ -51,6 +67,8 @@ def check_name(value):
         return "must be a string"
     if not 1 <= len(value) <= NAME_MAX:
         return f"must have 1 to {NAME_MAX} characters ({NAME_GRAMMAR})"
+    if len(value.encode("utf-8", "surrogatepass")) > NAME_MAX_BYTES:
+        return f"has {len(value.encode('utf-8', 'surrogatepass'))} bytes in UTF-8 ({NAME_GRAMMAR})"
     if unicodedata.normalize("NFC", value) != value:
         return f"must be in Unicode normal form NFC ({NAME_GRAMMAR})"
     if not all(_name_char(ch) for ch in value) or not unicodedata.category(value[0])[0] in "LN":

@@ -7,8 +7,8 @@ Makefile and ``manifest.json``; `compile_shared` builds the ``.so`` and checks
 that ``casadi.external`` loads it.
 """
 
-from .generate import (CodegenError, CompilerError, GeneratedController, compile_shared,
+from .generate import (CodegenError, CompilerError, GeneratedController, check_request, compile_shared,
                        find_compiler, generate, validate_prefix)
 
-__all__ = ["CodegenError", "CompilerError", "GeneratedController", "compile_shared",
+__all__ = ["CodegenError", "CompilerError", "GeneratedController", "check_request", "compile_shared",
            "find_compiler", "generate", "validate_prefix"]

@@ -15,13 +15,13 @@ import auvsym
 from auvsym.control_law import (DELTA_MAX, GAIN, GAINS, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
                                  operation_count)
 from auvsym.errors import AuvsymError
-from auvsym.files import atomic_write, json_text, output_dir
+from auvsym.files import DEFAULT_ROOT, atomic_write, json_text, output_dir
 from auvsym.kinematics import PITCH_LIMIT
 from auvsym.toolchain import C_FLAGS, GENERATED_C_FLAGS, CompilerError, cached_library, find_compiler, run_compiler
 from auvsym.validation import c_comment_text, check_name
 
 __all__ = ["CodegenError", "CompilerError", "GeneratedController", "generate", "compile_shared",
-           "find_compiler", "validate_prefix", "C_FLAGS", "GENERATED_C_FLAGS"]
+           "find_compiler", "validate_prefix", "check_request", "C_FLAGS", "GENERATED_C_FLAGS"]
 
 _TEMPLATES = Path(__file__).parent / "templates"
 _C_KEYWORDS = {"auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
@@ -45,18 +45,53 @@ class GeneratedController:
     function: ca.Function
 
 
+#: Names of the C library a controller is linked with (C99's <math.h>,
+#: <stdlib.h>, <string.h>, <stdio.h>): a function of that name would
+#: collide with it.
+_C_LIBRARY = set("""
+acos acosh asin asinh atan atan2 atanh cbrt ceil copysign cos cosh erf erfc exp exp2 expm1 fabs fdim floor
+fma fmax fmin fmod frexp hypot ilogb ldexp lgamma llrint llround log log10 log1p log2 logb lrint lround modf
+nan nearbyint nextafter nexttoward pow remainder remquo rint round scalbln scalbn sin sinh sqrt tan tanh
+tgamma trunc isnan isinf isfinite signbit fpclassify
+abort abs atexit atof atoi atol atoll bsearch calloc div exit free getenv labs llabs ldiv lldiv malloc qsort
+rand realloc srand strtod strtof strtol strtold strtoll strtoul strtoull system
+memchr memcmp memcpy memmove memset strcat strchr strcmp strcoll strcpy strcspn strerror strlen strncat
+strncmp strncpy strpbrk strrchr strspn strstr strtok strxfrm
+fclose fflush fopen fprintf fputs fread fscanf fwrite getchar printf putchar puts remove rename scanf
+snprintf sprintf sscanf
+""".split())
+_C_LIBRARY |= {f + suffix for f in list(_C_LIBRARY) for suffix in ("f", "l")}
+
+
 def validate_prefix(prefix):
     """Reject a prefix that is not a usable C identifier / CasADi function name.
 
     CasADi requires a letter first, then letters, digits or non-consecutive
-    underscores; C keywords and ``main`` are refused.
+    underscores; C keywords, ``main``, the C library's functions (``exp``,
+    ``tanh``, ``memset``, ...) and CasADi's own names (``casadi``,
+    ``casadi_*``: ``casadi_f0``, ``casadi_real``) are refused, since the
+    generated function would collide with them.
     """
     if (not isinstance(prefix, str) or not re.fullmatch(r"[A-Za-z](?:[A-Za-z0-9]|_(?!_))*", prefix)
             or prefix.endswith("_") or prefix in _C_KEYWORDS or prefix in ("jac", "hess", "null")
             or keyword.iskeyword(prefix) or len(prefix) > 48):
         raise CodegenError(f"prefix {prefix!r}: must be a C identifier of at most 48 characters: a letter, "
                            f"then letters, digits or single underscores (not ending in '_'), not a C keyword")
+    if prefix in _C_LIBRARY or prefix == "casadi" or prefix.startswith("casadi_"):
+        raise CodegenError(f"prefix {prefix!r}: collides with "
+                           f"{'a function of the C library' if prefix in _C_LIBRARY else 'CasADi names'} "
+                           f"the controller is built with; choose another name")
     return prefix
+
+
+def check_request(scenario, agent, prefix):
+    """Raise `CodegenError` unless `agent` (0-based) is an agent of
+    `scenario` and `prefix` a usable name (`validate_prefix`): before any
+    output directory is created."""
+    if not (isinstance(agent, int) and 0 <= agent < scenario.n):
+        raise CodegenError(f"agent {agent + 1 if isinstance(agent, int) else agent}: scenario "
+                           f"{scenario.name!r} has agents 1..{scenario.n}")
+    validate_prefix(prefix)
 
 
 def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", controller=None):
@@ -78,10 +113,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", contro
         Agent out of range, invalid prefix, or an output directory that
         cannot be created or written.
     """
-    if not (isinstance(agent, int) and 0 <= agent < scenario.n):
-        raise CodegenError(f"agent {agent + 1 if isinstance(agent, int) else agent}: scenario "
-                           f"{scenario.name!r} has agents 1..{scenario.n}")
-    validate_prefix(prefix)
+    check_request(scenario, agent, prefix)
     gains = scenario.gains_vector()
     if not np.isfinite(gains).all():
         raise CodegenError(f"scenario {scenario.name!r}: gains {gains.tolist()} are not all finite")
@@ -89,7 +121,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", contro
         reason = check_name(name)
         if reason:  # a Scenario built in Python skips the file validation
             raise CodegenError(f"{what} name {name!r}: {reason}")
-    out = Path(out_dir) if out_dir is not None else Path("auvsym-out") / scenario.name / "codegen"
+    out = Path(out_dir) if out_dir is not None else Path(DEFAULT_ROOT) / scenario.name / "codegen"
     with output_dir(out):
         return _generate(scenario, agent, out, prefix, gains, controller)
 
@@ -104,14 +136,25 @@ def _renamed(f, name):
 def _generate(scenario, agent, out, prefix, gains, controller=None):
     vehicle = scenario.agents[agent].model
     f = controller_function(vehicle, name=prefix) if controller is None else _renamed(controller.function, prefix)
-    operations = operation_count(f)
     texts = {}
+    what = "the controller" if controller is None else f"controller file {str(controller.path)!r}"
+    plugin = _plugin_inside(f)
+    if plugin:  # CasADi would write "#error Code generation not supported" into the C
+        raise CodegenError(f"{what}: CasADi cannot generate C for it (it calls {plugin}); a controller for C "
+                           f"must be built of SX/MX expressions, without integrators or solver plugins")
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
-        cg.add(f)
-        cg.generate(tmp + os.sep)  # a directory prefix: the working directory is left alone
+        try:
+            cg.add(f)
+            cg.generate(tmp + os.sep)  # a directory prefix: the working directory is left alone
+        except RuntimeError as exc:
+            first = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
+            raise CodegenError(f"{what}: CasADi cannot generate C for it ({first[:200]})") from None
         texts[f"{prefix}.c"] = (Path(tmp) / f"{prefix}.c").read_text()
+        if "#error" in texts[f"{prefix}.c"]:
+            raise CodegenError(f"{what}: CasADi cannot generate C for a part of it (its C holds an #error)")
         texts[f"{prefix}.h"] = (Path(tmp) / f"{prefix}.h").read_text()
+    operations = operation_count(f)  # after the C: a Function CasADi cannot generate is refused there
 
     # text from the scenario and vehicle files reaches the C only as validated
     # names, escaped for a comment once more (defence in depth)
@@ -140,6 +183,23 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
              "manifest": "manifest.json"}
     return GeneratedController(out_dir=out, prefix=prefix, files={r: out / n for r, n in roles.items()},
                                manifest=manifest, function=f)
+
+
+def _plugin_inside(f):
+    """The name and class of the first Function `f` calls (at any depth)
+    that is a plugin interface (an integrator, an NLP solver: CasADi's
+    ``*Interface`` classes, which have no generated C), or None."""
+    if f.class_name().endswith("Interface"):
+        return f"{f.name()!r} ({f.class_name()})"
+    if not f.is_a("MXFunction"):
+        return None
+    for k in range(f.n_instructions()):
+        node = f.instruction_MX(k)
+        if node.is_call():
+            found = _plugin_inside(node.which_function())
+            if found:
+                return found
+    return None
 
 
 def _fill(text, subst):

@@ -66,3 +66,18 @@ def law(vehicle, mutation=None, name="user_law"):
     A = sum(terms.values(), ca.SX.zeros(6))
     tau = A if mutation == "tau-equals-A" else solve_tau(A, e_v, eps, delta)
     return ca.Function(name, syms, [tau, e_v, alpha], [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
+
+
+def nan_controller_file(path, threshold, value, vehicle=None):
+    """Save, at `path`, the paper's law for `vehicle` (default: the
+    ``paper-admissible`` vehicle) returning `value` (NaN or inf) on every
+    channel wherever ``|e_v|_inf > threshold``: a trusted controller file
+    with a broken branch. Returns `path`."""
+    from auvsym.control_law import controller_function
+    from auvsym.scenario import load_scenario
+    vehicle = vehicle or load_scenario("paper-admissible").agents[0].model
+    args = controller_symbols()
+    tau, e_v, alpha = controller_function(vehicle, name="broken").call(args)
+    tau = ca.if_else(ca.norm_inf(e_v) > threshold, ca.DM.ones(6) * value, tau)
+    ca.Function("broken", args, [tau, e_v, alpha], [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS]).save(str(path))
+    return path

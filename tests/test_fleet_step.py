@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from auvsym.app import compile_controllers
+from auvsym.files import plain
 from auvsym.fleet_step import PAIRWISE_MAX, FleetStep, MappedFleetStep
 from auvsym.graph import Graph
 from auvsym.scenario import load_scenario
@@ -254,7 +255,7 @@ def _same_run(a, b):
     assert a.data.keys() == b.data.keys()
     for key in a.data:
         assert np.array_equal(a.data[key], b.data[key]), key
-    da, db = a.summary.to_dict(), b.summary.to_dict()
+    da, db = plain(a.summary.to_dict()), plain(b.summary.to_dict())  # NaN as None: equal to itself
     for d in (da, db):
         d.pop("wall_time_s"), d.pop("jit")
     assert da == db
@@ -289,7 +290,7 @@ def test_a_divergence_in_the_pipeline_is_found_and_described_as_in_the_single_ch
         with pytest.raises(DivergenceError) as exc:
             run(jit)
         errors.append(exc.value)
-    assert str(errors[0]) == str(errors[1]) and "t = 0.0052 s, agent 1" in str(errors[0])
+    assert str(errors[0]) == str(errors[1]) and "step 13 (t = 0.0052 s), agent 1" in str(errors[0])
     assert errors[0].result.summary.jit == "chunk"
     assert errors[0].result.data["t"].size == 3  # the samples of steps 0, 5 and 10
     _same_run(errors[0].result, errors[1].result)

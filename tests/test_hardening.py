@@ -429,7 +429,7 @@ def test_divergence_names_the_agent_from_1_and_the_limit(tmp_path, capsys):
     assert main(["simulate", "paper", "--dt", "2e-3", "--duration", "5", "--controller", "casadi",
                  "--out", str(tmp_path / "d")]) == 3
     err = capsys.readouterr().err
-    m = re.search(r"diverged at t = \S+ s, agent (\d+): its (.*)", err)
+    m = re.search(r"diverged at step \d+ \(t = \S+ s\), agent (\d+): its (.*)", err)
     assert m and 1 <= int(m.group(1)) <= 3, err
     assert "divergence limit" in m.group(2) or "no longer a finite number" in m.group(2)
 

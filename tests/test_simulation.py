@@ -135,7 +135,7 @@ def test_divergence_exits_3_and_keeps_partial_results(tmp_path, capsys):
     assert main(["simulate", "paper", "--dt", "2e-3", "--duration", "5", "--controller", "casadi",
                  "--out", str(out)]) == 3
     err = capsys.readouterr().err
-    assert "diverged at t =" in err and "agent" in err
+    assert "diverged at step" in err and "agent" in err
     s = json.loads((out / "summary.json").read_text())
     assert s["completed"] is False and s["diverged"]["t"] < 5 and 1 <= s["diverged"]["agent"] <= 3
     assert np.load(out / "trajectory.npz")["t"].size > 0

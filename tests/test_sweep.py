@@ -94,15 +94,16 @@ def test_aggregate_of_monte_carlo_rows():
 
 def test_files_resume_drop_a_torn_line_and_never_mix_definitions(tmp_path):
     cols = ["key", "grid", "status"]
-    f = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols)
-    f.append({"key": "p1", "grid": 0, "status": "ok"})
-    f.append({"key": "p2", "grid": 1, "status": "diverged"})
+    points = {"p1": (0, None), "p2": (1, None), "p3": (2, None)}
+    f = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols, points)
+    f.append({"key": "p1", "grid": 0, "draw": None, "status": "ok"})
+    f.append({"key": "p2", "grid": 1, "draw": None, "status": "diverged"})
     with open(tmp_path / "points.jsonl", "a") as h:
         h.write('{"key": "p3", "gri')  # a run killed mid-write
-    again = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols)
+    again = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols, points)
     assert again.done == {"p1", "p2"}
     assert (tmp_path / "points.csv").read_text().splitlines() == ["key,grid,status", "p1,0,ok", "p2,1,diverged"]
-    new = SweepFiles(tmp_path, {"d": 2}, "b" * 64, cols, notify=lambda _: None)
+    new = SweepFiles(tmp_path, {"d": 2}, "b" * 64, cols, points, notify=lambda _: None)
     assert new.done == set() and (tmp_path / "points.jsonl").read_text() == ""
     old = tmp_path / "previous" / ("a" * 16)
     assert len((old / "points.jsonl").read_text().splitlines()) == 2  # kept, the torn line dropped
@@ -261,9 +262,9 @@ def test_a_sweep_json_that_is_not_ours_is_moved_aside_never_followed(tmp_path):
     out.mkdir()
     (out / "sweep.json").write_text(json.dumps({"digest": "../../escaped"}))
     (out / "points.jsonl").write_text('{"key": "x", "grid": 0}\n')
-    SweepFiles(out, {"d": 1}, "c" * 64, ["key"])
+    SweepFiles(out, {"d": 1}, "c" * 64, ["key"], {})
     assert not (tmp_path / "escaped").exists() and not list(tmp_path.glob("*scaped*"))
     assert (out / "previous" / "unidentified" / "points.jsonl").read_text() == '{"key": "x", "grid": 0}\n'
     (out / "sweep.json").write_text(json.dumps({"digest": "../../escaped"}))
-    SweepFiles(out, {"d": 1}, "c" * 64, ["key"])  # a second time: a directory of its own
+    SweepFiles(out, {"d": 1}, "c" * 64, ["key"], {})  # a second time: a directory of its own
     assert (out / "previous" / "unidentified-2" / "sweep.json").exists()

@@ -19,23 +19,36 @@ __all__ = ["check_eq28", "check_eq28_literal", "check_eq45", "check_tau_unique",
 TAU_RTOL = 1e-12
 
 
+def _no_links(check_id, claim, reading):
+    """The verdict of a graph condition for a fleet of one: ``n/a``."""
+    return CheckResult(check_id, claim, reading, "exact", True, 0, 0, float("nan"), None,
+                       "not applicable: a fleet of one has no link (L = 0): lambda_2(L) does not exist and "
+                       "eq. (28) bounds a consensus the fleet does not have", applies=False)
+
+
 def check_eq28(th):
-    """Eq. (28) with the algebraic connectivity: ``sigma < (k_e1 + lambda_2)/lambda_max``."""
+    """Eq. (28) with the algebraic connectivity: ``sigma < (k_e1 + lambda_2)/lambda_max``
+    (``n/a`` for a fleet of one)."""
+    claim = "eq. (28) (corrected, lambda_2 for lambda_min): sigma < (k_e1 + lambda_2(L)) / lambda_max(L)"
+    if th.lambda_max == 0:
+        return _no_links("eq28", claim, "corrected")
     holds = th.sigma < th.sigma_max
     return CheckResult(
-        "eq28", "eq. (28) (corrected, lambda_2 for lambda_min): sigma < (k_e1 + lambda_2(L)) / lambda_max(L)",
-        "corrected", "exact", holds, 0, int(not holds), th.sigma_max - th.sigma,
+        "eq28", claim, "corrected", "exact", holds, 0, int(not holds), th.sigma_max - th.sigma,
         None if holds else {"sigma": th.sigma, "sigma_max": th.sigma_max, "l": th.l},
         f"lambda_2 = {th.lambda_2:.6g}, lambda_max = {th.lambda_max:.6g}: sigma_max = {th.sigma_max:.6g}, "
         f"sigma = {th.sigma:g}, l = {th.l:.6g} ({'< 0' if th.l < 0 else '>= 0: Theorem 1 does not apply'})")
 
 
 def check_eq28_literal(th):
-    """Eq. (28) as printed, with ``lambda_min(L) = 0``: ``sigma < k_e1/lambda_max``."""
+    """Eq. (28) as printed, with ``lambda_min(L) = 0``: ``sigma < k_e1/lambda_max``
+    (``n/a`` for a fleet of one)."""
+    claim = "eq. (28) as printed: sigma < (k_e1 + lambda_min(L)) / lambda_max(L), lambda_min(L) = 0"
+    if th.lambda_max == 0:
+        return _no_links("eq28-literal", claim, "printed")
     holds = th.sigma < th.sigma_max_literal
     return CheckResult(
-        "eq28-literal", "eq. (28) as printed: sigma < (k_e1 + lambda_min(L)) / lambda_max(L), lambda_min(L) = 0",
-        "printed", "exact", holds, 0, int(not holds), th.sigma_max_literal - th.sigma,
+        "eq28-literal", claim, "printed", "exact", holds, 0, int(not holds), th.sigma_max_literal - th.sigma,
         None if holds else {"sigma": th.sigma, "sigma_max_literal": th.sigma_max_literal},
         f"lambda_min(L) = 0 for every graph, so the literal bound is k_e1/lambda_max = "
         f"{th.sigma_max_literal:.6g}; sigma = {th.sigma:g}")

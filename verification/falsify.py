@@ -72,7 +72,7 @@ EXACT_HESSIAN_AGENTS = 6
 #: IPOPT options: quiet, bounded effort per start.
 #: IPOPT's constraints are met to 1e-10 with no relaxation of their bounds
 #: (its defaults, 1e-4 and 1e-8, let an optimum leave its cell).
-IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 60,
+IPOPT = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes", "ipopt.max_iter": 60,
          "ipopt.tol": 1e-9, "ipopt.max_cpu_time": 2.0, "ipopt.bound_relax_factor": 0.0,
          "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_push": 1e-10, "ipopt.bound_frac": 1e-10,
          "ipopt.slack_bound_push": 1e-10, "ipopt.slack_bound_frac": 1e-10, "ipopt.mu_init": 1e-6}
@@ -250,7 +250,7 @@ class Falsifier:
             new = evaluate(_stack(ends))
             # a run that ended worse (iteration limit, a jump of the hysteresis
             # quantizer) keeps its point: the best of that search so far
-            better = new["margin"] < values["margin"]
+            better = _lower(new["margin"], values["margin"])
             for key in ("margin", "scale", "relative", "bad"):
                 values[key] = np.where(better, new[key], values[key])
             current = [e if b else c for e, c, b in zip(ends, current, better)]
@@ -258,14 +258,20 @@ class Falsifier:
                 break
         violates = bool(values["bad"].any())
         # the point: a counterexample of the smallest relative margin, or the closest approach
-        k = int(np.argmin(values["relative"] if violates else values["margin"]))
+        k = int(np.argmin(values["relative"] if violates else values["margin"]))  # a NaN first
         e1, e2, e_v, t = current[k]
         return {"starts": len(starts), "rounds": ROUNDS, "runs": runs, "converged": converged,
                 "seconds": time.perf_counter() - t0, "best_margin": float(values["margin"].min()),
                 "best_relative": float(values["relative"].min()), "violates": violates,
-                "improved": int(np.sum(values["margin"] < first)),
+                "improved": int(np.sum(_lower(values["margin"], first))),
                 "point": {"t": t, "e1": e1, "e2": e2, "e_v": e_v, "margin": float(values["margin"][k]),
                           "relative_margin": float(values["relative"][k])}}
+
+
+def _lower(a, b):
+    """Where margin `a` is worse for the claim than `b`: smaller, or not a
+    number where `b` is one (a NaN is a violation, the worst margin)."""
+    return np.where(np.isnan(a), ~np.isnan(b), a < b)
 
 
 def _stack(points):

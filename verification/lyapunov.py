@@ -44,7 +44,7 @@ from .falsify import ATTACKED, Falsifier
 from .results import CheckResult
 from .samplers import BOX_VELOCITY, fleet_samples, log_uniform
 
-__all__ = ["FleetLyapunov", "lyapunov_checks", "LYAPUNOV_RTOL"]
+__all__ = ["FleetLyapunov", "lyapunov_checks", "violated", "LYAPUNOV_RTOL"]
 
 #: A sample violates an inequality when lhs - rhs > LYAPUNOV_RTOL * scale,
 #: scale = the sum of the absolute values of its terms: the expressions are
@@ -56,6 +56,17 @@ LYAPUNOV_RTOL = 1e-9
 #: six agents). Beyond, compile time grows with the expression (10 s at ten
 #: agents) and the virtual machine runs them.
 JIT_MAX_INSTRUCTIONS = 20_000
+
+
+
+def violated(margin, scale):
+    """Where a sampled inequality with margin ``rhs - lhs`` fails: ``margin <
+    -LYAPUNOV_RTOL * scale``, and wherever the margin or the scale is not a
+    number (a NaN is a violation, never a pass: written as the negation of
+    the holding test, which a NaN fails)."""
+    with np.errstate(invalid="ignore"):
+        return ~(np.asarray(margin) >= -LYAPUNOV_RTOL * np.asarray(scale))
+
 
 _OUT = ("x", "V1", "V1dot", "rhs30", "rhs30_exact", "scale30", "V2", "V2dot", "rhs34", "scale34",
         "V3", "V3dot_lo", "V3dot_hi", "V3dot_worst", "rhs54", "scale54", "Vn", "Vndot", "rhsn",
@@ -241,13 +252,16 @@ def v3_rate(V3, z, zdot, q, tau, scenario):
 
 def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail, extra=None):
     """A sampled inequality ``lhs <= rhs``: violated where ``rhs - lhs <
-    -LYAPUNOV_RTOL * scale``. Reports the smallest absolute margin and the
-    smallest relative one (``margin / scale``); the counterexample is the
-    sample of the smallest relative margin."""
+    -LYAPUNOV_RTOL * scale`` or not a number (`violated`). Reports the
+    smallest absolute margin and the smallest relative one (``margin /
+    scale``; NaN if any sample is not a number); the counterexample is the
+    sample of the smallest relative margin, or the first that is not a
+    number."""
     margin = rhs - lhs
-    bad = margin < -LYAPUNOV_RTOL * scale
-    rel = margin / np.maximum(scale, 1e-300)
-    k = int(np.argmin(rel))
+    bad = violated(margin, scale)
+    with np.errstate(invalid="ignore"):
+        rel = margin / np.maximum(scale, 1e-300)
+    k = int(np.argmin(rel))  # the first NaN if there is one
     cex = None
     if bad.any():
         cex = {"t": float(samples["t"][k]), "e1": samples["e1"][k], "e2": samples["e2"][k],
@@ -255,8 +269,13 @@ def _verdict(check_id, claim, reading, lhs, rhs, scale, samples, values, detail,
                "margin": float(margin[k]), "relative_margin": float(rel[k])}
         if extra:
             cex.update({name: float(arr[k]) for name, arr in extra.items()})
+    text = detail(bad, k)
+    nonfinite = ~np.isfinite(margin) | ~np.isfinite(scale)
+    if nonfinite.any():
+        text += (f" {nonfinite.sum()} of {bad.size} samples evaluate to NaN or inf: violations, the "
+                 f"counterexample is the first.")
     return CheckResult(check_id, claim, reading, "sampled", not bad.any(), int(lhs.size), int(bad.sum()),
-                       float(margin.min()), cex, detail(bad, k), worst_relative=float(rel[k]))
+                       float(margin.min()), cex, text, worst_relative=float(rel[k]))
 
 
 def _aim(fl, s, rng):
@@ -299,7 +318,7 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
     l_used = fl.l
 
     def d30(bad, k):
-        exact_bad = (v["rhs30_exact"] - v["V1dot"]) < -LYAPUNOV_RTOL * v["scale30"]
+        exact_bad = violated(v["rhs30_exact"] - v["V1dot"], v["scale30"])
         return (f"{bad.sum()} of {bad.size} samples violate it ({(bad & on_manifold).sum()} with e_v = 0, "
                 f"{(bad & dz).sum()} with a relative error in the dead zone). The exact V1_dot has the "
                 f"cross term sum_j a_ij (e1i - e1j)^T Delta_i (unquantized), the paper writes "
@@ -311,8 +330,8 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
         return (f"V2_dot = -2 k_e2 V2 + sum e2^T T^-1 e_v2 holds as an identity; max |lhs - rhs| / scale "
                 f"= {np.max(np.abs(v['rhs34'] - v['V2dot']) / np.maximum(v['scale34'], 1e-300)):.2g}")
 
-    lo_bad = (v["rhs54"] - v["V3dot_lo"]) < -LYAPUNOV_RTOL * v["scale54"]
-    hi_bad = (v["rhs54"] - v["V3dot_hi"]) < -LYAPUNOV_RTOL * v["scale54"]
+    lo_bad = violated(v["rhs54"] - v["V3dot_lo"], v["scale54"])
+    hi_bad = violated(v["rhs54"] - v["V3dot_hi"], v["scale54"])
 
     def d54(bad, k):
         why = "" if theorem.applicable else f" Theorem 1's premise fails: {theorem.reason}."
@@ -326,10 +345,13 @@ def lyapunov_checks(scenario, theorem, rng, samples, controller=None, quantize=N
                 f"<= 0 for any sigma in (0, 1) since u Q(u) >= 0 and Q is odd (sigma = {scenario.sigma:g}); "
                 f"{bad.sum()} violations")
 
+    claim30 = ("eq. (30): V1_dot <= 2 l V1 + sum_i sum_j Q(e1i - e1j)^T Delta_i, V1 = |e_cc|^2/2 "
+               "(l with lambda_2)")
     results = [
-        _verdict("eq30", "eq. (30): V1_dot <= 2 l V1 + sum_i sum_j Q(e1i - e1j)^T Delta_i, V1 = |e_cc|^2/2 "
-                 "(l with lambda_2)", "corrected", v["V1dot"], v["rhs30"], v["scale30"], s, v, d30,
-                 {"V1": v["V1"]}),
+        _verdict("eq30", claim30, "corrected", v["V1dot"], v["rhs30"], v["scale30"], s, v, d30, {"V1": v["V1"]})
+        if scenario.n > 1 else
+        CheckResult("eq30", claim30, "corrected", "sampled", True, 0, 0, float("nan"), None,
+                    "not applicable: a fleet of one has no link, so e_cc is empty and V1 = 0", applies=False),
         _verdict("eq34", "eq. (34): V2_dot <= -2 k_e2 V2 + sum_i e2i^T T^-1 e_v2i, V2 = sum |e2i|^2/2",
                  "paper", v["V2dot"], v["rhs34"], v["scale34"], s, v, d34, {"V2": v["V2"]}),
         _verdict("eq54", "eq. (54): V3_dot <= -beta V3 + kappa (beta of (55), kappa of (51)), both "
@@ -408,8 +430,9 @@ def _attacked(result, falsifier, fl, s, v, starts, say):
     def evaluate(points):
         w = fl.evaluate(points)
         margin, scale = w[rhs_key] - w[lhs_key], w[scale_key]
-        return {"margin": margin, "scale": scale, "relative": margin / np.maximum(scale, 1e-300),
-                "bad": margin < -LYAPUNOV_RTOL * scale}
+        with np.errstate(invalid="ignore"):
+            relative = margin / np.maximum(scale, 1e-300)
+        return {"margin": margin, "scale": scale, "relative": relative, "bad": violated(margin, scale)}
 
     picks = _starts(s, v, lhs_key, rhs_key, scale_key, starts)
     found = falsifier.attack(result.id, [(s["e1"][k], s["e2"][k], s["e_v"][k], float(s["t"][k])) for k in picks],

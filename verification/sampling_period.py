@@ -156,14 +156,22 @@ def check_sampling_period(scenario, controller=None):
     dt (with the paper's controller, or `controller`, one per agent)."""
     lin = SampledLinearization.of(scenario, controller=controller)
     dt = scenario.simulation.dt
+    claim = ("the sampled-data loop (ZOH, control period dt) is stable at the formation (beyond the paper, "
+             "which is continuous-time)")
+    bad = [name for name, m in (("A", lin.A), ("B", lin.B), ("K", lin.K), ("tau", lin.tau0))
+           if not np.isfinite(m).all()]
+    if bad:  # a controller (a user's file) that is not finite at the formation: a violation, not a crash
+        return CheckResult("sampling-period", claim, "beyond", "numeric", False, 0, 1, float("nan"),
+                           {"dt": dt, "tau": lin.tau0, "nonfinite": ", ".join(bad)},
+                           f"the loop's linearization at the formation is not finite ({', '.join(bad)} hold "
+                           f"NaN or inf; tau = {np.array2string(lin.tau0, precision=4)}): no stable period")
     rho = lin.spectral_radius(dt)
     dt_max = lin.largest_stable_dt()
     lam = lin.continuous_eigenvalues
     fastest = lam[np.argmax(np.abs(lam))]
     holds = rho < 1
     return CheckResult(
-        "sampling-period", "the sampled-data loop (ZOH, control period dt) is stable at the formation "
-        "(beyond the paper, which is continuous-time)", "beyond", "numeric", holds, 0, int(not holds),
+        "sampling-period", claim, "beyond", "numeric", holds, 0, int(not holds),
         1 - rho, None if holds else {"dt": dt, "spectral_radius": rho, "dt_max": dt_max},
         f"spectral radius {rho:.8f} at dt = {dt:g} s; largest stable dt = {dt_max:.4g} s "
         f"({dt_max / dt:.3g} x dt); fastest continuous eigenvalue {fastest.real:.4g}{fastest.imag:+.4g}j 1/s; "

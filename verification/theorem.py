@@ -97,10 +97,13 @@ def theorem1(scenario, beta=None, kappa=None):
     kappa_stmt = TANH_CONSTANT * eps * n * tau_min + 6 * TANH_CONSTANT * delta * eps * n
     if kappa is None:
         kappa = TANH_CONSTANT * eps * 6 * n * tau_min + 6 * TANH_CONSTANT * delta * eps * n
+    # a fleet of one has no link (L = 0): eq. (28) bounds nothing, sigma_max is infinite
+    sigma_max = (gains.k_e1 + lam2) / lmax if lmax > 0 else float("inf")
+    sigma_max_literal = gains.k_e1 / lmax if lmax > 0 else float("inf")
     applicable = l < 0
     reason = ("l < 0: eq. (28) holds" if applicable else
               f"l = {l:.6g} >= 0: eq. (28) is violated (sigma = {sigma:g} >= sigma_max = "
-              f"{(gains.k_e1 + lam2) / lmax:.6g}); step (52) of the proof needs l < 0")
+              f"{sigma_max:.6g}); step (52) of the proof needs l < 0")
     bounds = {}
     if applicable:
         bounds = _ultimate(kappa, beta, m_low)
@@ -108,7 +111,7 @@ def theorem1(scenario, beta=None, kappa=None):
     if applicable and disturbance is not None:
         bounds["disturbance"] = disturbance                       # (76)
     return Theorem1(lambda_2=lam2, lambda_max=lmax, sigma=sigma,
-                    sigma_max=(gains.k_e1 + lam2) / lmax, sigma_max_literal=gains.k_e1 / lmax,
+                    sigma_max=sigma_max, sigma_max_literal=sigma_max_literal,
                     delta=delta, l=l, m_bar=m_bar, m_low=m_low, beta=beta, kappa=kappa,
                     kappa_statement=kappa_stmt, applicable=applicable, reason=reason,
                     bounds=bounds, disturbance=disturbance,
@@ -153,8 +156,9 @@ def repaired_constants(scenario, l, beta, kappa, m_bar, m_low, lmax):
            "kappa": None, "bounds": {}}
     if not l < 0:
         return {**out, "premise": False, "reason": f"l = {l:.6g} >= 0: eq. (28) fails, and with it (R9)"}
-    if not quantized:
-        return {**out, "premise": True, "reason": "unquantized measurements: no gap, the paper's constants",
+    if not quantized or lmax == 0:
+        why = "unquantized measurements" if quantized is False else "a fleet of one (no link, no consensus term)"
+        return {**out, "premise": True, "reason": f"{why}: no gap, the paper's constants",
                 "l": l, "k_ev": k_ev, "beta": beta, "kappa": kappa, "bounds": _ultimate(kappa, beta, m_low)}
     need = lmax * sigma ** 2
     if not need < 4 * abs(l) * k_ev:

@@ -1,0 +1,403 @@
+"""Trust: no file auvsym writes follows a link it did not create, a NaN is
+divergence and a violation (never "converged" or "holds"), and a run that
+stops early never reports perfect tracking.
+
+Each test plants what a hostile user or a broken controller would and checks
+the outcome from outside: the planted target's bytes, the exit code, the
+files on disk.
+"""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from auvsym.cli import main
+from auvsym.control_law import INPUTS as INPUTS_TABLE, OUTPUTS as OUTPUTS_TABLE
+from auvsym.errors import AuvsymRuntimeError, OutputError
+from auvsym.files import LOCK_NAME, atomic_write, open_append, output_dir
+from auvsym.fleet_step import out_of_bounds
+from auvsym.sweep_files import SweepFiles, csv_cell
+from mutants import nan_controller_file
+
+DATA = Path(__file__).parents[1] / "auvsym" / "data"
+PAPER = (DATA / "scenarios" / "paper.toml").read_text()
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (Debian package gcc)")
+
+
+def err_line(capsys):
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines and "Traceback" not in "\n".join(lines)
+    return lines[-1]
+
+
+# ----- links ------------------------------------------------------------------------
+
+def test_a_planted_lock_symlink_is_refused_and_its_target_untouched(tmp_path, capsys):
+    victim = tmp_path / "victim"
+    victim.write_text("DATA\n")
+    out = tmp_path / "d"
+    out.mkdir()
+    (out / LOCK_NAME).symlink_to(victim)
+    assert main(["codegen", "paper", "--out", str(out)]) == 2
+    assert "symbolic link" in err_line(capsys)
+    assert victim.read_text() == "DATA\n"
+    assert not (out / "manifest.json").exists()
+
+
+def test_a_planted_lock_hard_link_is_refused_and_its_target_untouched(tmp_path):
+    victim = tmp_path / "victim"
+    victim.write_text("DATA\n")
+    out = tmp_path / "d"
+    out.mkdir()
+    os.link(victim, out / LOCK_NAME)
+    with pytest.raises(OutputError, match="hard links"):
+        with output_dir(out):
+            pass
+    assert victim.read_text() == "DATA\n"
+
+
+def test_an_output_directory_that_is_a_link_is_refused(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (tmp_path / "link").symlink_to(real)
+    with pytest.raises(OutputError, match="symbolic link"):
+        with output_dir(tmp_path / "link"):
+            pass
+    assert list(real.iterdir()) == []
+
+
+def test_a_link_anywhere_in_the_default_tree_is_refused(tmp_path, monkeypatch, capsys):
+    # auvsym-out/<scenario>/<command> is named by auvsym, not by the user: no component may be a link
+    elsewhere = tmp_path / "elsewhere"
+    (elsewhere / "paper" / "codegen").mkdir(parents=True)
+    (elsewhere / "paper" / "codegen" / "Makefile").write_text("precious\n")
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "auvsym-out").symlink_to(elsewhere)
+    monkeypatch.chdir(work)
+    assert main(["codegen", "paper"]) == 2
+    assert "'auvsym-out' is a symbolic link" in err_line(capsys)
+    assert (elsewhere / "paper" / "codegen" / "Makefile").read_text() == "precious\n"
+
+
+def test_atomic_write_replaces_a_planted_link_instead_of_writing_through_it(tmp_path):
+    victim = tmp_path / "victim"
+    victim.write_text("DATA\n")
+    (tmp_path / "out.json").symlink_to(victim)
+    atomic_write(tmp_path / "out.json", "ours\n")
+    assert victim.read_text() == "DATA\n"
+    assert not (tmp_path / "out.json").is_symlink() and (tmp_path / "out.json").read_text() == "ours\n"
+
+
+def test_appending_never_goes_through_a_link(tmp_path):
+    victim = tmp_path / "victim"
+    victim.write_text("DATA\n")
+    (tmp_path / "rows").symlink_to(victim)
+    with pytest.raises(AuvsymRuntimeError):
+        open_append(tmp_path / "rows")
+    os.link(victim, tmp_path / "hard")
+    with pytest.raises(AuvsymRuntimeError, match="one name"):
+        open_append(tmp_path / "hard")
+    assert victim.read_text() == "DATA\n"
+
+
+def test_sweep_row_files_planted_as_links_are_replaced_not_followed(tmp_path):
+    victim = tmp_path / "victim"
+    victim.write_text("DATA\n")
+    out = tmp_path / "sweep"
+    out.mkdir()
+    for name in ("points.jsonl", "points.csv"):
+        (out / name).symlink_to(victim)
+    files = SweepFiles(out, {"d": 1}, "a" * 64, ["key", "grid", "draw", "status"], {"p": (0, None)})
+    files.append({"key": "p", "grid": 0, "draw": None, "status": "ok"})
+    assert victim.read_text() == "DATA\n"
+    assert json.loads((out / "points.jsonl").read_text())["key"] == "p"
+
+
+def test_a_previous_directory_planted_as_a_link_is_refused(tmp_path):
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps({"digest": "b" * 64}))
+    (out / "previous").symlink_to(elsewhere)
+    with pytest.raises(OutputError, match="link"):
+        SweepFiles(out, {"d": 1}, "a" * 64, ["key"], {})
+    assert list(elsewhere.iterdir()) == []
+
+
+def test_the_temporaries_of_a_killed_run_are_removed_when_the_directory_is_next_locked(tmp_path):
+    out = tmp_path / "d"
+    out.mkdir()
+    stale = out / ".trajectory.npz.abcd1234.tmp"  # what atomic_write names its temporaries
+    stale.write_bytes(b"\0" * 1000)
+    keep = out / ".trajectory.npz.not-ours"
+    keep.write_text("x")
+    victim = tmp_path / "victim"
+    victim.write_text("DATA\n")
+    (out / ".summary.json.efgh5678.tmp").symlink_to(victim)  # a link is removed, never its target
+    with output_dir(out):
+        pass
+    assert not stale.exists() and keep.exists()
+    assert not (out / ".summary.json.efgh5678.tmp").is_symlink() and victim.read_text() == "DATA\n"
+
+
+# ----- NaN is divergence ----------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def bounds():
+    x, tau, e1 = ca.SX.sym("x", 12), ca.SX.sym("tau", 6), ca.SX.sym("e1")
+    return ca.Function("bounds", [x, tau, e1], [out_of_bounds(x, tau, e1)])
+
+
+@pytest.mark.parametrize("where,value", [("x", np.nan), ("x", np.inf), ("x", -np.inf), ("tau", np.nan),
+                                         ("tau", np.inf), ("e1", np.nan)])
+def test_the_step_flags_every_non_finite_value(bounds, where, value):
+    x, tau, e1 = np.zeros(12), np.zeros(6), 0.0
+    if where == "x":
+        x[7] = value
+    elif where == "tau":
+        tau[2] = value
+    else:
+        e1 = value
+    flagged = float(bounds(x, tau, e1))
+    # a NaN of e1 comes from a NaN state, which the state test flags; e1 alone is not a state
+    assert flagged == (0.0 if where == "e1" else 1.0)
+
+
+def test_a_finite_state_inside_the_bounds_is_not_flagged(bounds):
+    assert float(bounds(np.full(12, 0.1), np.full(6, 1e6), 5.0)) == 0.0
+
+
+@needs_cc
+def test_a_reference_that_is_nan_between_the_load_time_grid_points_is_divergence(tmp_path, capsys):
+    # NaN only on |t - 1.5e-4| < 1e-5: between the 2 001 points the loader checks over 0.5 s, at dt = 5e-5
+    text = (PAPER.replace('"0.05*t"]', '"0.05*t + sqrt(abs(t-0.00015)-0.00001)"]')
+            .replace("duration = 60.0", "duration = 0.5").replace("dt = 1e-4", "dt = 5e-5"))
+    path = tmp_path / "nanref.toml"
+    path.write_text(text)
+    out = tmp_path / "run"
+    assert main(["simulate", str(path), "--out", str(out)]) == 3
+    line = err_line(capsys)
+    assert "diverged at step 3 (t = 0.00015 s), agent 1: its controller's force tau" in line
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is False and summary["diverged"]["agent"] == 1
+    assert all(v is None for v in summary["steady_state"].values())  # never 0.0, "perfect tracking"
+
+
+def test_a_duration_past_the_references_domain_is_bad_input(tmp_path, capsys):
+    path = tmp_path / "dom.toml"
+    path.write_text(PAPER.replace('"0.05*t"]', '"0.05*t + sqrt(30-t)"]').replace("duration = 60.0", "duration = 1.0"))
+    assert main(["simulate", str(path), "--duration", "40", "--controller", "casadi",
+                 "--out", str(tmp_path / "o")]) == 2
+    line = err_line(capsys)
+    assert "over 40 s" in line and "reference.position[2]" in line and "t = 30" in line
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+@pytest.fixture(scope="module")
+def nan_file(tmp_path_factory):
+    """The paper's law, but NaN wherever |e_v|_inf > 1e-3 (a trusted file with a broken branch)."""
+    return nan_controller_file(tmp_path_factory.mktemp("nan") / "nan.casadi", 1e-3, float("nan"))
+
+
+@needs_cc
+def test_a_nan_controller_is_divergence_at_step_0_with_its_files_written(tmp_path, capsys, nan_file):
+    out = tmp_path / "run"
+    assert main(["simulate", "paper-admissible", "--controller", str(nan_file), "--duration", "0.5",
+                 "--out", str(out)]) == 3
+    assert "diverged at step 0 (t = 0 s), agent 1: its controller's force tau is no longer a finite" \
+        in err_line(capsys)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 0 and summary["completed"] is False
+    assert (out / "trajectory.csv").read_text().count("\n") == 1  # the header, no sample
+
+
+def test_a_nan_controller_is_never_admissible(capsys, nan_file):
+    assert main(["verify", "paper-admissible", "--controller", str(nan_file), "--samples", "1000",
+                 "--falsify", "2", "--json"]) == 1
+    checks = {c["id"]: c for c in json.loads(capsys.readouterr().out)["checks"]}
+    eq54 = checks["eq54"]
+    assert eq54["verdict"] == "fails" and eq54["violations"] > 0
+    assert eq54["counterexample"] is not None and "NaN or inf" in eq54["detail"]
+    assert np.abs(eq54["counterexample"]["e_v"]).max() > 1e-3  # the sample is where the controller is NaN
+
+
+@pytest.mark.parametrize("value", ["inf", "nan"])
+def test_a_controller_that_is_never_finite_fails_the_sampled_loop_check_without_a_crash(tmp_path, capsys, value):
+    path = nan_controller_file(tmp_path / "bad.casadi", -1.0, float(value))
+    assert main(["verify", "paper-admissible", "--controller", str(path), "--samples", "200",
+                 "--falsify", "0", "--json"]) == 1
+    checks = {c["id"]: c for c in json.loads(capsys.readouterr().out)["checks"]}
+    assert checks["sampling-period"]["verdict"] == "fails"
+    assert "not finite" in checks["sampling-period"]["detail"]
+    assert checks["eq54"]["verdict"] == "fails"
+
+
+# ----- files that a spreadsheet or a resume reads -----------------------------------------------
+
+@pytest.mark.parametrize("text", ["=cmd|' /C calc'!A0", "+1+1", "-2+3", "@SUM(A1)", "\tx", "\rx"])
+def test_a_text_cell_a_spreadsheet_would_run_is_neutralised(text):
+    assert csv_cell(text) == "'" + text
+
+
+@pytest.mark.parametrize("value,cell", [(None, ""), (-1.5, -1.5), (3, 3), ("diverged", "diverged"),
+                                        ("a=b", "a=b")])
+def test_numbers_and_plain_text_stay_as_they_are(value, cell):
+    assert csv_cell(value) == cell
+
+
+def test_a_resume_keeps_only_rows_of_its_own_points_each_once(tmp_path):
+    cols = ["key", "grid", "draw", "status", "m"]
+    points = {"p1": (0, None), "p2": (1, None)}
+    f = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols, points)
+    f.append({"key": "p1", "grid": 0, "draw": None, "status": "ok", "m": 1.0})
+    with open(tmp_path / "points.jsonl", "ab") as h:
+        h.write(b'{"key": "p1", "grid": 0, "draw": null, "status": "ok", "m": 9.0}\n')  # a duplicate
+        h.write(b'{"key":"zzz"}\n{"key":[1,2]}\n\xff\xfe\n[1, 2]\n')
+        h.write(b'{"key": "p2", "grid": 0, "draw": null, "status": "ok", "m": 1.0}\n')  # the wrong grid
+        h.write(b'{"key": "p2", "grid": 1, "draw": null, "status": "fine", "m": 1.0}\n')  # no such status
+        h.write(b'{"key": "p2", "grid": 1, "draw": null, "status": "ok", "m": {"x": 1}}\n')  # not a cell
+    again = SweepFiles(tmp_path, {"d": 1}, "a" * 64, cols, points)
+    assert again.rows == [{"key": "p1", "grid": 0, "draw": None, "status": "ok", "m": 1.0}]
+    assert again.done == {"p1"}
+
+
+def test_a_row_write_past_the_file_size_limit_is_a_runtime_error(tmp_path):
+    # in a child process: RLIMIT_FSIZE there (Python ignores SIGXFSZ, so the write fails with EFBIG)
+    code = ("import resource, sys\n"
+            "from auvsym.sweep_files import _append\n"
+            "from auvsym.errors import AuvsymRuntimeError\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100))\n"
+            "try:\n"
+            f"    _append({str(tmp_path / 'rows')!r}, 'x' * 1000)\n"
+            "except AuvsymRuntimeError as exc:\n"
+            "    print('RUNTIME', exc)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.startswith("RUNTIME cannot write"), res.stderr
+    assert "File too large" in res.stdout
+
+
+
+# ----- messages, names and requests --------------------------------------------------------------
+
+def test_an_unknown_key_with_terminal_escapes_is_printed_escaped(tmp_path, capsys):
+    path = tmp_path / "esc.toml"
+    path.write_text(PAPER.replace("[gains]", '[gains]\n"k\\u001b[31mred\\u202e" = 1'))
+    assert main(["show", str(path)]) == 2
+    line = err_line(capsys)
+    assert "\x1b" not in line and "\u202e" not in line
+    assert "k\\x1b[31mred\\u202e" in line and "unknown key" in line
+
+
+def test_a_vehicle_path_with_terminal_escapes_is_printed_escaped(tmp_path, capsys):
+    path = tmp_path / "veh.toml"
+    path.write_text(re.sub(r'vehicle = "remus100".*', r'vehicle = "no\\u001b]0;owned\\u0007.toml"', PAPER,
+                           count=1))
+    assert main(["show", str(path)]) == 2
+    line = err_line(capsys)
+    assert "\x1b" not in line and "\x07" not in line and "no\\x1b]0;owned\\x07.toml" in line
+
+
+@pytest.mark.parametrize("prefix", ["exp", "tanh", "memset", "casadi_f0", "casadi_real", "casadi", "sqrtf"])
+def test_a_prefix_that_collides_with_the_c_library_or_casadi_is_refused_before_any_file(tmp_path, capsys, prefix):
+    out = tmp_path / "c"
+    assert main(["codegen", "paper", "--prefix", prefix, "--compile", "--out", str(out)]) == 2
+    assert "collides" in err_line(capsys)
+    assert not out.exists()
+
+
+def test_an_agent_out_of_range_creates_no_directory(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert main(["codegen", "paper", "--agent", "4", "--out", str(out)]) == 2
+    assert "has agents 1..3" in err_line(capsys)
+    assert not out.exists()
+
+
+def test_a_failed_compile_leaves_no_manifest_vouching_for_the_code(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("CC", "false")  # a compiler that always fails
+    monkeypatch.setenv("AUVSYM_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "c"
+    assert main(["codegen", "paper", "--compile", "--out", str(out)]) == 3
+    assert (out / "auvsym_controller.c").exists() and not (out / "manifest.json").exists()
+
+
+def test_a_controller_file_that_cannot_become_c_is_bad_input(tmp_path, capsys):
+    x, p = ca.MX.sym("x"), ca.MX.sym("p")
+    integ = ca.integrator("F", "cvodes", {"x": x, "p": p, "ode": -p * x}, 0, 0.1)
+    args = [ca.MX.sym(n, size) for n, size, *_ in INPUTS_TABLE]
+    tau = ca.repmat(integ(x0=args[1][0], p=args[7][0])["xf"], 6, 1)
+    ca.Function("with_integrator", args, [tau, args[1], args[1]], [n for n, *_ in INPUTS_TABLE],
+                [n for n, *_ in OUTPUTS_TABLE]).save(str(tmp_path / "integ.casadi"))
+    assert main(["codegen", "paper-admissible", "--controller", str(tmp_path / "integ.casadi"),
+                 "--out", str(tmp_path / "c")]) == 2
+    assert "CasADi cannot generate C" in err_line(capsys)
+    assert main(["simulate", "paper-admissible", "--controller", str(tmp_path / "integ.casadi"),
+                 "--duration", "0.01", "--out", str(tmp_path / "s")]) == 2
+    assert "CasADi cannot generate C" in err_line(capsys)
+
+
+@pytest.mark.parametrize("address", ["tls://host:8786", "tcp://127.0.0.1:99999", "tcp://127.0.0.1:0",
+                                     "tcp://host", "http://host:1"])
+def test_a_scheduler_address_auvsym_cannot_use_is_bad_input(tmp_path, capsys, address):
+    assert main(["sweep", "paper", "--set", "gains.k_ev=500", "--scheduler", address,
+                 "--out", str(tmp_path / "s")]) == 2
+    assert "--scheduler" in err_line(capsys)
+
+
+def test_an_unreachable_scheduler_writes_no_sweep(tmp_path, capsys):
+    import socket
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "s"
+    assert main(["sweep", "paper", "--set", "gains.k_ev=500", "--scheduler", f"tcp://127.0.0.1:{port}",
+                 "--out", str(out)]) == 3
+    assert "cannot connect" in err_line(capsys)
+    assert not (out / "sweep.json").exists() and not (out / "points.jsonl").exists()
+
+
+def test_a_name_is_counted_in_bytes_as_a_path_component_is(tmp_path, capsys):
+    path = tmp_path / "long.toml"
+    path.write_text(PAPER.replace('name = "paper"', 'name = "' + "\U00010348" * 64 + '"'))  # 64 letters, 256 bytes
+    assert main(["show", str(path)]) == 2
+    assert "256 bytes" in err_line(capsys)
+
+
+def test_a_long_output_path_is_a_clear_error(tmp_path, capsys):
+    assert main(["codegen", "paper", "--out", str(tmp_path / ("a" * 300))]) == 2
+    line = err_line(capsys)
+    assert "too long" in line and len(line) < 400
+
+
+# ----- a fleet of one ---------------------------------------------------------------------------
+
+ONE = (PAPER.split("[[agent]]")[0] + "[[agent]]" + PAPER.split("[[agent]]")[1]
+       + PAPER[PAPER.index("[graph]"):].replace("edges = [[1, 2], [1, 3]]", "edges = []")
+       .replace("weights = [1.0, 1.0]", "weights = []")).replace('name = "paper"', 'name = "one"')
+
+
+def test_a_fleet_of_one_is_verified_with_its_graph_checks_not_applicable(tmp_path, capsys):
+    path = tmp_path / "one.toml"
+    path.write_text(ONE)
+    assert main(["verify", str(path), "--samples", "300", "--falsify", "1", "--json"]) in (0, 1)
+    checks = {c["id"]: c for c in json.loads(capsys.readouterr().out)["checks"]}
+    for cid in ("eq28", "eq28-literal", "eq30"):
+        assert checks[cid]["verdict"] == "n/a" and "fleet of one" in checks[cid]["detail"]
+    assert checks["eq54"]["verdict"] == "holds" and checks["eq54"]["samples"] == 300
+
+
+def test_a_fleet_of_one_sweeps(tmp_path, capsys):
+    path = tmp_path / "one.toml"
+    path.write_text(ONE)
+    assert main(["sweep", str(path), "--set", "gains.k_ev=500,1000", "--duration", "0.1", "--workers", "1",
+                 "--out", str(tmp_path / "s"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["totals"]["ok"] == 2
