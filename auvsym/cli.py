@@ -11,6 +11,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -338,11 +339,18 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
+def _warning_line(message, category, filename, lineno, line=None):
+    """A warning as one line on stderr, without the source line Python shows
+    (a NumPy RuntimeWarning would print auvsym's code to the user)."""
+    return f"auvsym: warning: {category.__name__}: {printable(' '.join(str(message).split()))}\n"
+
+
 def main(argv=None):
     """Entry point; returns the exit code."""
     in_main = threading.current_thread() is threading.main_thread()  # signals go to the main thread only
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
     command = None
+    formatter, warnings.formatwarning = warnings.formatwarning, _warning_line
     try:
         args = build_parser().parse_args(argv)
         command = args.command
@@ -370,6 +378,7 @@ def main(argv=None):
               f"(a bug in auvsym; rerun with AUVSYM_DEBUG=1 for the traceback)", file=sys.stderr)
         return EXIT_RUNTIME
     finally:
+        warnings.formatwarning = formatter
         if in_main:
             signal.signal(signal.SIGTERM, previous)
 

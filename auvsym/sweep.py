@@ -92,6 +92,8 @@ def parse_values(text, key="--set"):
             values = np.linspace(float(a), float(b), _count(n, bad))
         else:
             values = np.array([float(v) for v in text.split(",")])
+    except AuvsymError:
+        raise
     except ValueError:
         raise bad("expected v1,v2,... or a:b:n or log:a:b:n") from None
     if values.size == 0 or values.size > MAX_POINTS:
@@ -477,6 +479,25 @@ def _is_main_test(test):
             and any(isinstance(x, ast.Constant) and x.value == "__main__" for x in sides))
 
 
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """SIGINT ignored while the local workers start, so that they inherit it
+    ignored (an ignored signal stays ignored across ``exec``, and Python and
+    asyncio install no handler over it): a Ctrl-C at the terminal, which
+    reaches the whole process group, then interrupts auvsym alone, which
+    closes the cluster, instead of printing each worker's traceback."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class cluster:
     """``with cluster(scheduler, workers) as client``: a Dask client on an
     embedded LocalCluster (`workers` single-threaded worker processes, one
@@ -497,9 +518,11 @@ class cluster:
             if self.scheduler == "local":
                 # no dashboard; Dask's scheduler still serves its health routes over HTTP: on a free
                 # loopback port, never a fixed one (8787) that another program may hold
-                self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                                            processes=True, dashboard_address=None, silence_logs=logging.ERROR,
-                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+                with _workers_ignore_sigint():
+                    self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1,
+                                                threads_per_worker=1, processes=True, dashboard_address=None,
+                                                silence_logs=logging.ERROR,
+                                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
                 self.client = Client(self.cluster)
             else:
                 self.client = Client(self.scheduler, timeout="10s")

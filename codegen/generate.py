@@ -159,7 +159,7 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
     # text from the scenario and vehicle files reaches the C only as validated
     # names, escaped for a comment once more (defence in depth)
     subst = {
-        "PREFIX": prefix, "GUARD": prefix.upper(), "VEHICLE": c_comment_text(vehicle.name),
+        "PREFIX": prefix, "GUARD": prefix.upper(), "VEHICLE": c_comment_text(_vehicle_label(scenario, vehicle)),
         "SCENARIO": c_comment_text(scenario.name),
         "AUVSYM_VERSION": auvsym.__version__, "PITCH_LIMIT": repr(float(PITCH_LIMIT)),
         "DELTA_MAX": repr(float(DELTA_MAX)),
@@ -202,6 +202,14 @@ def _plugin_inside(f):
     return None
 
 
+def _vehicle_label(scenario, vehicle):
+    """The vehicle a controller is for: every name the scenario gives to a
+    vehicle with its numbers (the code is the same for all of them, and is
+    shared), and the digest of those numbers."""
+    names = sorted({a.model.name for a in scenario.agents if a.model.digest == vehicle.digest} | {vehicle.name})
+    return f"{' = '.join(names)} (vehicle digest {vehicle.digest[:12]})"
+
+
 def _fill(text, subst):
     for key, value in subst.items():
         text = text.replace(f"@{key}@", value)
@@ -231,6 +239,8 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller
                      "gains": dict(zip(GAINS,
                                        [float(g) for g in scenario.gains_vector()]))},
         "vehicle": {"name": vehicle.name, "digest": vehicle.digest, "mass": vehicle.mass,
+                    "names": sorted({a.model.name for a in scenario.agents if a.model.digest == vehicle.digest}
+                                    | {vehicle.name}),
                     "M_diag": np.diag(vehicle.M).tolist()},
         "casadi_version": ca.__version__, "auvsym_version": auvsym.__version__,
         "instructions": operations, "work": {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),

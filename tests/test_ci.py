@@ -1,4 +1,5 @@
-"""Acceptance: .ci/run runs the README's test command and fails when a test fails."""
+"""Acceptance: .ci/run runs the README's test command and the slow suite, and
+fails when a test fails."""
 
 import os
 import re
@@ -26,6 +27,11 @@ def test_ci_runs_the_readme_test_command():
     for line in readme_test_command():
         for part in line.split("&&"):
             assert _normal(part) in ci, part
+
+
+def test_ci_runs_the_slow_suite_too():
+    ci = [_normal(line) for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert any(line.startswith("python3 -m pytest") and "-m slow" in line for line in ci)
 
 
 @pytest.mark.parametrize("pytest_rc,expected", [(0, 0), (1, 1), (5, "nonzero")])

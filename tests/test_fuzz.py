@@ -180,3 +180,139 @@ def test_the_mutations_reach_verify():
 
 def run_seed_show_only(seed):
     return _in_tmp(seed, [["show", "scenario.toml"]])[0][1]
+
+
+# ----- planted links, NaN references, NaN controllers -------------------------------------------
+# Seeded plants of what a hostile user or a broken controller brings; each with an oracle that does
+# not ask auvsym: the planted target's bytes, where the NaN window of a reference falls, where a
+# controller is NaN.
+
+PLANT_FAST, PLANT_SLOW = range(24), range(24, 144)
+PLANTS = ("lock-symlink", "lock-hardlink", "output-symlink", "dir-symlink", "nan-reference", "nan-controller")
+PAPER_TEXT = SOURCES["paper"]
+
+
+def plant(seed):
+    """``(kind, parameters)`` of plant `seed`."""
+    rng = np.random.default_rng([7, seed])
+    kind = PLANTS[seed % len(PLANTS)]
+    if kind == "nan-reference":
+        dt, duration = float(rng.choice([5e-5, 1e-4, 2e-4])), float(rng.choice([0.0517, 0.1003, 0.5003]))
+        w = float(10 ** rng.uniform(-7, -4))
+        # half aimed at a control step (a window the loader's grid may miss), half anywhere
+        t0 = (int(rng.integers(1, duration / dt)) * dt + float(rng.uniform(-0.5, 0.5)) * w if seed % 12 < 6
+              else float(rng.uniform(0, duration)))
+        return kind, {"t0": t0, "w": w, "dt": dt, "duration": duration}
+    if kind == "nan-controller":
+        return kind, {"threshold": float(10 ** rng.uniform(-4, -2)), "value": str(rng.choice(["nan", "inf"]))}
+    name = str(rng.choice(["manifest.json", "Makefile", "auvsym_controller.c", "auvsym_controller_api.h"]))
+    return kind, {"target": name}
+
+
+def _victim(tmp):
+    victim = Path(tmp) / "victim"
+    victim.write_text("DATA\n")
+    return victim
+
+
+def run_plant(seed):
+    """Worker: ``(kind, parameters, exit code, stderr, extra)`` of plant `seed`."""
+    import os
+    kind, p = plant(seed)
+    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
+        extra = {}
+        if kind in ("lock-symlink", "lock-hardlink", "output-symlink", "dir-symlink"):
+            victim = _victim(tmp)
+            out = Path("d")
+            if kind == "dir-symlink":
+                real = Path("real")
+                real.mkdir()
+                out.symlink_to(real)
+            else:
+                out.mkdir()
+                where = out / (".auvsym.lock" if kind.startswith("lock") else p["target"])
+                (os.link if kind == "lock-hardlink" else os.symlink)(victim.resolve(), where)
+            code, err = _run_cli(["codegen", "paper", "--out", "d"])
+            extra = {"victim": victim.read_text(), "real": sorted(os.listdir("real")) if kind == "dir-symlink" else []}
+        elif kind == "nan-reference":
+            expr = f"0.05*t + sqrt(abs(t-{p['t0']!r})-{p['w']!r})"
+            text = (PAPER_TEXT.replace('"0.05*t"]', f'"{expr}"]').replace("duration = 60.0", f"duration = {p['duration']}")
+                    .replace("dt = 1e-4", f"dt = {p['dt']!r}"))
+            Path("s.toml").write_text(text)
+            code, err = _run_cli(["simulate", "s.toml", "--controller", "casadi", "--out", "o"])
+        else:
+            from mutants import nan_controller_file
+            nan_controller_file(Path("c.casadi"), p["threshold"], float(p["value"]))
+            code, err = _run_cli(["verify", "paper-admissible", "--controller", "c.casadi", "--samples", "200",
+                                  "--falsify", "0"])
+            code_sim, err_sim = _run_cli(["simulate", "paper-admissible", "--controller", "c.casadi",
+                                          "--duration", "0.01", "--out", "o"])
+            extra = {"simulate": (code_sim, err_sim)}
+        return kind, p, code, err, extra
+
+
+def _plant_outcomes(seeds):
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx) as pool:
+        return dict(zip(seeds, pool.map(run_plant, seeds)))
+
+
+@pytest.fixture(scope="module")
+def plant_fast():
+    return _plant_outcomes(list(PLANT_FAST))
+
+
+@pytest.fixture(scope="module")
+def plant_slow():
+    return _plant_outcomes(list(PLANT_SLOW))
+
+
+def _nan_window_hit(times, t0, w):
+    """Whether a time of `times` is inside the reference's NaN window ``|t - t0| < w``."""
+    return bool(np.any(np.abs(times - t0) < w))
+
+
+def check_plant(outcome):
+    kind, p, code, err, extra = outcome
+    assert "Traceback" not in err and "internal error" not in err, (kind, p, err)
+    if kind in ("lock-symlink", "lock-hardlink", "output-symlink", "dir-symlink"):
+        assert extra["victim"] == "DATA\n", (kind, p)  # never written through
+        assert extra["real"] == [], (kind, p)  # nothing written through the linked directory
+        assert code == (0 if kind == "output-symlink" else 2), (kind, p, err)  # a planted output is replaced
+    elif kind == "nan-reference":
+        loader = np.linspace(0.0, p["duration"], 2001)  # the grid scenario loading checks (docs/scenario.md)
+        steps = np.arange(int(round(p["duration"] / p["dt"]))) * p["dt"]
+        if _nan_window_hit(loader, p["t0"], p["w"]):
+            assert code == 2 and "is not finite" in err, (p, err)
+        elif _nan_window_hit(steps, p["t0"], p["w"]):
+            assert code == 3 and "no longer a finite number" in err, (p, err)
+        else:
+            assert code == 0, (p, err)
+    else:
+        assert code == 1, (p, err)  # a controller that is NaN or inf somewhere is never admissible
+        code_sim, err_sim = extra["simulate"]
+        assert code_sim == 3 and "diverged at step 0" in err_sim, (p, err_sim)  # |e_v| at t = 0 is beyond it
+
+
+@pytest.mark.parametrize("seed", PLANT_FAST)
+def test_planted_links_and_nans_are_refused_or_caught(plant_fast, seed):
+    check_plant(plant_fast[seed])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", PLANT_SLOW)
+def test_more_planted_links_and_nans_are_refused_or_caught(plant_slow, seed):
+    check_plant(plant_slow[seed])
+
+
+def test_the_nan_reference_plants_reach_each_outcome():
+    # the oracle's three branches are all exercised by the fast seeds
+    branches = set()
+    for seed in PLANT_FAST:
+        kind, p = plant(seed)
+        if kind == "nan-reference":
+            loader = np.linspace(0.0, p["duration"], 2001)
+            steps = np.arange(int(round(p["duration"] / p["dt"]))) * p["dt"]
+            branches.add(0 if _nan_window_hit(loader, p["t0"], p["w"]) else 1 if _nan_window_hit(steps, p["t0"], p["w"])
+                         else 2)
+    assert branches == {0, 1, 2}, branches

@@ -353,16 +353,74 @@ def test_a_scheduler_address_auvsym_cannot_use_is_bad_input(tmp_path, capsys, ad
     assert "--scheduler" in err_line(capsys)
 
 
-def test_an_unreachable_scheduler_writes_no_sweep(tmp_path, capsys):
+def test_a_long_sweep_says_so_and_an_unreachable_scheduler_writes_nothing(tmp_path, capsys):
     import socket
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "s"
-    assert main(["sweep", "paper", "--set", "gains.k_ev=500", "--scheduler", f"tcp://127.0.0.1:{port}",
+    assert main(["sweep", "paper", "--set", "gains.k_ev=1:2:100000", "--scheduler", f"tcp://127.0.0.1:{port}",
                  "--out", str(out)]) == 3
-    assert "cannot connect" in err_line(capsys)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("auvsym: long run ahead: sweep of 100000 runs of 3 agents and 6e+05 steps each")
+    assert "cannot connect" in err[-1]
     assert not (out / "sweep.json").exists() and not (out / "points.jsonl").exists()
+
+
+@pytest.mark.parametrize("text", ["1:2:100000000000", "log:1:2:100000000000", "1:2:0", "1:2:-3"])
+def test_a_range_of_too_many_points_is_bad_input_not_out_of_memory(capsys, text):
+    assert main(["sweep", "paper", "--set", f"gains.k_ev={text}"]) == 2
+    assert "from 1 to 100000 values" in err_line(capsys)
+
+
+def test_more_local_workers_than_cores_is_bad_input(tmp_path, capsys):
+    assert main(["sweep", "paper", "--set", "gains.k_ev=500", "--workers", str((os.cpu_count() or 1) + 1),
+                 "--out", str(tmp_path / "s")]) == 2
+    assert "--workers" in err_line(capsys) and not (tmp_path / "s").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_a_sweep_is_one_message_not_the_workers_tracebacks(tmp_path):
+    import signal
+    import time
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "auvsym", "sweep", "paper", "--set", "gains.k_ev=400:900:6", "--duration", "1",
+         "--out", str(tmp_path / "s")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 120
+    rows = tmp_path / "s" / "points.jsonl"
+    while not (rows.exists() and rows.stat().st_size) and time.monotonic() < deadline:
+        time.sleep(0.1)  # the first point is done: the cluster is up, five points to go
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert err.strip().splitlines()[-1].startswith("auvsym: interrupted")
+
+
+def test_a_numpy_warning_is_one_line_without_auvsyms_source():
+    code = ("import warnings, numpy as np\n"
+            "import auvsym.cli as cli\n"
+            "def command(args):\n"
+            "    np.log(np.array([-1.0]))\n"
+            "    return 0\n"
+            "cli.COMMANDS['scenarios'] = command\n"
+            "raise SystemExit(cli.main(['scenarios']))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0
+    assert res.stderr.splitlines() == ["auvsym: warning: RuntimeWarning: invalid value encountered in log"]
+
+
+def test_vehicles_with_equal_numbers_and_other_names_are_all_named_in_the_shared_code(tmp_path):
+    from auvsym.app import codegen
+    remus = (DATA / "vehicles" / "remus100.toml").read_text()
+    (tmp_path / "twin.toml").write_text(re.sub(r'(?m)^name = ".*"', 'name = "twin"', remus, count=1))
+    scenario = re.sub(r'vehicle = "remus100".*', 'vehicle = "twin.toml"', PAPER, count=1)
+    (tmp_path / "s.toml").write_text(scenario.replace('name = "paper"', 'name = "twins"'))
+    gen = codegen(str(tmp_path / "s.toml"), agent=1, out=tmp_path / "c").generated
+    first = gen.files["api_h"].read_text().splitlines()[0]
+    assert "remus100 = twin (vehicle digest" in first
+    assert gen.manifest["vehicle"]["names"] == ["remus100", "twin"]
 
 
 def test_a_name_is_counted_in_bytes_as_a_path_component_is(tmp_path, capsys):
