@@ -454,7 +454,8 @@ def check_horizon(scenario, duration):
         Not finite, or past the pitch limit, somewhere on that horizon.
     """
     if float(duration) != scenario.simulation.duration:
-        _check_reference(f"scenario {scenario.name!r} over {float(duration):g} s", scenario.reference, float(duration))
+        duration = float(duration)
+        _check_reference(f"scenario {scenario.name!r} over {duration:g} s", scenario.reference, duration)
 
 
 def _check_reference(src, reference, duration):

@@ -43,8 +43,7 @@ from .sweep_files import ROW_COLUMNS, STATUSES, SweepFiles, aggregate
 
 __all__ = ["Axis", "Point", "SweepDefinition", "SweepResult", "parse_values", "perturbed", "run_point",
            "run_points", "run_sweep", "report_sweeps", "cluster", "check_scheduler", "check_workers",
-           "check_main_guard",
-           "unguarded_main_call", "BOX", "METRIC_COLUMNS", "SWEEP_FORMAT"]
+           "check_main_guard", "unguarded_main_call", "BOX", "METRIC_COLUMNS", "SWEEP_FORMAT"]
 
 #: Version of the sweep's definition and row layout (part of every digest).
 SWEEP_FORMAT = 2
@@ -485,7 +484,8 @@ def _workers_ignore_sigint():
     ignored (an ignored signal stays ignored across ``exec``, and Python and
     asyncio install no handler over it): a Ctrl-C at the terminal, which
     reaches the whole process group, then interrupts auvsym alone, which
-    closes the cluster, instead of printing each worker's traceback."""
+    closes the cluster, instead of printing each worker's traceback. (A
+    Ctrl-C in the seconds the workers take to start is ignored.)"""
     import signal
     import threading
     if threading.current_thread() is not threading.main_thread():

@@ -136,10 +136,11 @@ def run_seed(seed):
     return _in_tmp(seed, [["show", "scenario.toml"], ["verify", "scenario.toml", "--samples", "50", "--falsify", "0"]])
 
 
-def _outcomes(seeds):
+def _outcomes(seeds, run=None):
+    """``seed -> run(seed)`` (default `run_seed`) on two worker processes."""
     ctx = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx) as pool:
-        return dict(zip(seeds, pool.map(run_seed, seeds)))
+        return dict(zip(seeds, pool.map(run or run_seed, seeds)))
 
 
 @pytest.fixture(scope="module")
@@ -236,8 +237,8 @@ def run_plant(seed):
             extra = {"victim": victim.read_text(), "real": sorted(os.listdir("real")) if kind == "dir-symlink" else []}
         elif kind == "nan-reference":
             expr = f"0.05*t + sqrt(abs(t-{p['t0']!r})-{p['w']!r})"
-            text = (PAPER_TEXT.replace('"0.05*t"]', f'"{expr}"]').replace("duration = 60.0", f"duration = {p['duration']}")
-                    .replace("dt = 1e-4", f"dt = {p['dt']!r}"))
+            text = (PAPER_TEXT.replace('"0.05*t"]', f'"{expr}"]')
+                    .replace("duration = 60.0", f"duration = {p['duration']}").replace("dt = 1e-4", f"dt = {p['dt']!r}"))
             Path("s.toml").write_text(text)
             code, err = _run_cli(["simulate", "s.toml", "--controller", "casadi", "--out", "o"])
         else:
@@ -251,20 +252,14 @@ def run_plant(seed):
         return kind, p, code, err, extra
 
 
-def _plant_outcomes(seeds):
-    ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx) as pool:
-        return dict(zip(seeds, pool.map(run_plant, seeds)))
-
-
 @pytest.fixture(scope="module")
 def plant_fast():
-    return _plant_outcomes(list(PLANT_FAST))
+    return _outcomes(list(PLANT_FAST), run_plant)
 
 
 @pytest.fixture(scope="module")
 def plant_slow():
-    return _plant_outcomes(list(PLANT_SLOW))
+    return _outcomes(list(PLANT_SLOW), run_plant)
 
 
 def _nan_window_hit(times, t0, w):

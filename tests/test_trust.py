@@ -459,3 +459,22 @@ def test_a_fleet_of_one_sweeps(tmp_path, capsys):
     assert main(["sweep", str(path), "--set", "gains.k_ev=500,1000", "--duration", "0.1", "--workers", "1",
                  "--out", str(tmp_path / "s"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["totals"]["ok"] == 2
+
+
+def test_the_local_cluster_takes_no_fixed_port(recwarn):
+    # Dask's scheduler serves its HTTP routes on 8787 unless told otherwise, warning when it is taken;
+    # auvsym's local cluster has no dashboard and takes a free loopback port
+    from auvsym.sweep import cluster
+    with cluster("local", 1) as client:
+        port = client.scheduler_info()["services"].get("dashboard")
+    assert port != 8787  # Dask's default would be 8787, or a warning where that is taken
+    assert not [w for w in recwarn.list if "8787" in str(w.message)]
+
+
+def test_a_reason_that_a_spreadsheet_would_run_is_written_as_text(tmp_path):
+    import csv
+    files = SweepFiles(tmp_path, {"d": 1}, "a" * 64, ["key", "grid", "draw", "status", "reason"], {"p": (0, None)})
+    files.append({"key": "p", "grid": 0, "draw": None, "status": "failed", "reason": "=HYPERLINK(\"x\")|cmd"})
+    rows = list(csv.DictReader((tmp_path / "points.csv").open()))
+    assert rows[0]["reason"] == "'=HYPERLINK(\"x\")|cmd"
+    assert json.loads((tmp_path / "points.jsonl").read_text())["reason"] == "=HYPERLINK(\"x\")|cmd"  # JSON as is

@@ -72,8 +72,9 @@ EXACT_HESSIAN_AGENTS = 6
 #: IPOPT options: quiet, bounded effort per start.
 #: IPOPT's constraints are met to 1e-10 with no relaxation of their bounds
 #: (its defaults, 1e-4 and 1e-8, let an optimum leave its cell).
-IPOPT = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes", "ipopt.max_iter": 60,
-         "ipopt.tol": 1e-9, "ipopt.max_cpu_time": 2.0, "ipopt.bound_relax_factor": 0.0,
+#: A NaN at an iterate is no warning on the terminal: the point found is judged by the check itself.
+IPOPT = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
+         "ipopt.max_iter": 60, "ipopt.tol": 1e-9, "ipopt.max_cpu_time": 2.0, "ipopt.bound_relax_factor": 0.0,
          "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_push": 1e-10, "ipopt.bound_frac": 1e-10,
          "ipopt.slack_bound_push": 1e-10, "ipopt.slack_bound_frac": 1e-10, "ipopt.mu_init": 1e-6}
 #: Wall-clock budget of one check's attack, s: no new IPOPT run starts

@@ -157,7 +157,7 @@ def repaired_constants(scenario, l, beta, kappa, m_bar, m_low, lmax):
     if not l < 0:
         return {**out, "premise": False, "reason": f"l = {l:.6g} >= 0: eq. (28) fails, and with it (R9)"}
     if not quantized or lmax == 0:
-        why = "unquantized measurements" if quantized is False else "a fleet of one (no link, no consensus term)"
+        why = "unquantized measurements" if not quantized else "a fleet of one (no link, no consensus term)"
         return {**out, "premise": True, "reason": f"{why}: no gap, the paper's constants",
                 "l": l, "k_ev": k_ev, "beta": beta, "kappa": kappa, "bounds": _ultimate(kappa, beta, m_low)}
     need = lmax * sigma ** 2
