@@ -177,12 +177,19 @@ DEFAULT_ROOT = "auvsym-out"
 
 def _links(path):
     """The components of `path` that are symbolic links and that auvsym does
-    not take from the user: the directory itself, and every component of a
-    path in the default tree (`DEFAULT_ROOT`, which auvsym names itself)."""
+    not take from the user: the directory itself, every component below an
+    output directory this process holds (a report's ``simulation/``), and
+    every component of a path in the default tree (`DEFAULT_ROOT`, which
+    auvsym names itself)."""
     parts = path.parts
-    own = len(parts) if (not path.is_absolute() and parts and parts[0] == DEFAULT_ROOT) else 1
-    return [Path(*parts[:k]) for k in range(len(parts) - own + 1, len(parts) + 1)
-            if Path(*parts[:k]).is_symlink()]
+    if not path.is_absolute() and parts and parts[0] == DEFAULT_ROOT:
+        first = 1
+    else:
+        with _HELD_LOCK:
+            held = set(_HELD)
+        first = next((k + 1 for k in range(1, len(parts)) if os.path.realpath(Path(*parts[:k])) in held),
+                     len(parts))
+    return [Path(*parts[:k]) for k in range(first, len(parts) + 1) if Path(*parts[:k]).is_symlink()]
 
 
 def _check_dir(path, option):

@@ -478,3 +478,45 @@ def test_a_reason_that_a_spreadsheet_would_run_is_written_as_text(tmp_path):
     rows = list(csv.DictReader((tmp_path / "points.csv").open()))
     assert rows[0]["reason"] == "'=HYPERLINK(\"x\")|cmd"
     assert json.loads((tmp_path / "points.jsonl").read_text())["reason"] == "=HYPERLINK(\"x\")|cmd"  # JSON as is
+
+
+def test_a_link_planted_below_a_held_output_directory_is_refused(tmp_path):
+    # a report holds its directory and writes simulation/controller inside it: no component below is a link
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "simulation").symlink_to(elsewhere)
+    with output_dir(out):
+        with pytest.raises(OutputError, match="simulation' is a symbolic link"):
+            with output_dir(out / "simulation" / "controller"):
+                pass
+    assert list(elsewhere.iterdir()) == []
+
+
+@needs_cc
+@pytest.mark.slow
+def test_a_sweep_point_that_produces_nan_is_a_diverged_row_never_ok(tmp_path, capsys):
+    text = (PAPER.replace('"0.05*t"]', '"0.05*t + sqrt(abs(t-0.00015)-0.00001)"]')
+            .replace("duration = 60.0", "duration = 0.5").replace("dt = 1e-4", "dt = 5e-5"))
+    path = tmp_path / "nanref.toml"
+    path.write_text(text)
+    # the scenario's own 0.5 s: its loader grid (2.5e-4 s apart) misses the NaN window; a run stops at step 3
+    assert main(["sweep", str(path), "--set", "gains.k_ev=500,1000", "--workers", "1",
+                 "--out", str(tmp_path / "s"), "--json"]) == 0
+    rows = [json.loads(line) for line in (tmp_path / "s" / "points.jsonl").read_text().splitlines()]
+    assert [r["status"] for r in rows] == ["diverged", "diverged"]
+    assert all("no longer a finite number" in r["reason"] and r["steady_position_error_max"] is None for r in rows)
+
+
+@pytest.mark.slow
+def test_a_report_whose_simulation_diverges_at_step_0_is_a_clean_failure(tmp_path, capsys):
+    path = tmp_path / "fast0.toml"  # agent 1 starts at 5 km/s, past the divergence bound of 1000
+    path.write_text(PAPER.replace("nu0 = [0, 0, 0, 0, 0, 0]", "nu0 = [5000, 0, 0, 0, 0, 0]", 1)
+                    .replace("duration = 60.0", "duration = 0.05").replace('name = "paper"', 'name = "fast0"'))
+    out = tmp_path / "rep"
+    assert main(["report", str(path), "--out", str(out), "--samples", "200", "--falsify", "0",
+                 "--sweep-duration", "0.01"]) == 3
+    assert "diverged at step 0 (t = 0 s), agent 1" in err_line(capsys)
+    assert not (out / "index.html").exists()
+    assert json.loads((out / "simulation" / "summary.json").read_text())["completed"] is False
