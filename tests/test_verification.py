@@ -3,6 +3,7 @@ check shown able to fail on a deliberately broken input."""
 
 import dataclasses
 import json
+import types
 
 import casadi as ca
 import numpy as np
@@ -15,7 +16,7 @@ from auvsym.control_law import controller_function, controller_symbols, virtual_
 from auvsym.quantizers import hysteresis_step, log_quantize
 from auvsym.scenario import InputQuantizer, MeasurementQuantizer, SimulationSettings, load_scenario
 from auvsym.verification import control_claims, properties, quantizer_claims, theorem1
-from auvsym.verification.lyapunov import lyapunov_checks
+from auvsym.verification.lyapunov import LYAPUNOV_RTOL, FleetLyapunov, lyapunov_checks
 from auvsym.verification.sampling_period import SampledLinearization, check_sampling_period
 
 # its module fixtures are computed once: every test of the module on one xdist worker
@@ -304,6 +305,152 @@ def test_P3_fails_for_negative_damping(paper):
     assert not r.holds and r.counterexample["lambda_min"] < 0
 
 
+# ----- both sides of the exact checks and the printed readings ------------------
+
+def fleet_of(paper, vehicle):
+    """`paper` with every agent on `vehicle`, built without the validation a
+    file goes through (which would refuse a vehicle that breaks P1)."""
+    return dataclasses.replace(paper, agents=tuple(dataclasses.replace(a, model=vehicle) for a in paper.agents))
+
+
+def vehicle_like(label, M, C=None):
+    """A hand-built stand-in for a Vehicle with the attributes the P checks
+    read: ``label``, ``M`` and ``functions["C"]`` (default: the momentum
+    formula of SPEC section 2 on this M)."""
+    from auvsym.vehicle import coriolis_from_mass
+    nu = ca.SX.sym("nu", 6)
+    C = coriolis_from_mass(M, nu) if C is None else C
+    return types.SimpleNamespace(label=label, M=np.asarray(M, dtype=float),
+                                 functions={"C": ca.Function("C", [nu], [C])})
+
+
+def fleet_like(vehicle):
+    """A stand-in for a Scenario with one vehicle (what `properties._vehicles` reads)."""
+    return types.SimpleNamespace(vehicles={"stand-in": (vehicle, [0])})
+
+
+def asymmetric_M(remus):
+    M = remus.M.copy()
+    M[0, 1] += 1.0
+    return M
+
+
+@pytest.mark.parametrize("make, verdict, why", [
+    (lambda paper: paper, "holds", None),
+    # surge added mass of -2 m: M_11 < 0, a file's validation would refuse it
+    (lambda paper: fleet_of(paper, dataclasses.replace(paper.agents[0].model,
+                                                       added_mass=(-2 * paper.agents[0].model.mass,
+                                                                   *paper.agents[0].model.added_mass[1:]))),
+     "fails", "lambda_min"),
+    # M = M_RB + M_A is symmetric by construction: an asymmetric one needs a stand-in
+    (lambda paper: fleet_like(vehicle_like("asymmetric", asymmetric_M(paper.agents[0].model))), "fails", "asymmetry"),
+], ids=["remus100", "negative-added-mass", "asymmetric"])
+def test_P1_holds_for_remus_and_fails_for_an_M_that_is_not_symmetric_positive_definite(paper, make, verdict, why):
+    sc = make(paper)
+    M = next(iter(sc.vehicles.values()))[0].M
+    r = properties.check_P1(sc)
+    assert r.verdict == verdict, r.detail
+    lam, asym = np.linalg.eigvalsh((M + M.T) / 2).min(), np.abs(M - M.T).max()
+    if verdict == "holds":
+        assert r.violations == 0 and r.counterexample is None and r.worst == pytest.approx(lam) and lam > 0
+    else:
+        assert r.violations == 1 and r.worst <= 0
+        assert (r.counterexample["lambda_min"] < 0) if why == "lambda_min" else (r.counterexample["asymmetry"] == asym > 0)
+
+
+@pytest.mark.parametrize("mass", [31.029385, 45.0], ids=["remus100", "heavier"])
+def test_P2_printed_fails_for_every_vehicle_with_P1_on_every_sample(paper, mass):
+    # P2 as printed, x^T (M - 2C) x = 0, is x^T M x = 0 because C is skew: false
+    # for every x != 0 whenever M > 0 (P1). It has no holding side on any
+    # vehicle of the model class: every sample is a violation, and the
+    # counterexample's value is x^T M x, recomputed here from its own x.
+    vehicle = dataclasses.replace(paper.agents[0].model, mass=mass)
+    r = properties.check_P2_printed(fleet_of(paper, vehicle), rng(), N)
+    assert r.verdict == "fails" and r.reading == "printed" and r.violations == r.samples == N
+    x = r.counterexample["x"]
+    assert r.counterexample["xT(M-2C)x"] == pytest.approx(x @ vehicle.M @ x, rel=1e-9) and x @ vehicle.M @ x > 0
+
+
+def test_P2_printed_reads_the_numbers_it_judges():
+    # the printed reading holds only where x^T M x = 0 for every x, i.e. M = 0,
+    # outside P1: a massless stand-in shows the verdict is computed, not fixed
+    r = properties.check_P2_printed(fleet_like(vehicle_like("massless", np.zeros((6, 6)))), rng(), N)
+    assert r.verdict == "holds" and r.violations == 0 and r.samples == N
+
+
+def x_star():
+    """``x* tanh x* = 1``, solved here (not the toolkit's constant)."""
+    from scipy.optimize import brentq
+    return brentq(lambda x: x * np.tanh(x) - 1, 0.5, 2.0, xtol=1e-15)
+
+
+@pytest.mark.parametrize("delta, verdict", [(0.2, "holds"), (0.83, "holds"), ("1/x*", "fails"), (0.834, "fails"),
+                                            (0.9, "fails")])
+def test_tau_unique_holds_below_one_over_x_star_and_fails_from_there_on(paper, delta, verdict):
+    # y (1 - delta tanh y)' = 1 - delta (tanh y + y sech^2 y), and tanh y + y sech^2 y
+    # peaks at y = x* with the value x*: eq. (49) is monotone (one tau) iff delta x* < 1
+    from auvsym.control_law import DELTA_MAX
+    assert DELTA_MAX == pytest.approx(1 / x_star(), rel=1e-12) and DELTA_MAX == pytest.approx(0.833557, abs=1e-6)
+    delta = DELTA_MAX if delta == "1/x*" else delta
+    # the scenario's validation refuses delta >= 1/x*: built without it
+    sc = dataclasses.replace(paper, input=InputQuantizer("hysteresis", delta, paper.input.u_min))
+    r = control_claims.check_tau_unique(sc)
+    assert r.verdict == verdict and r.worst == pytest.approx(DELTA_MAX - delta, abs=1e-15)
+    y = np.append(np.linspace(0, 20, 20_001), x_star())  # the slope's minimum is at x*
+    slope = 1 - delta * (np.tanh(y) + y / np.cosh(y) ** 2)
+    if verdict == "holds":
+        assert r.violations == 0 and r.counterexample is None and slope.min() > 0
+    else:
+        assert r.violations == 1 and r.counterexample == {"delta": delta} and slope.min() <= 1e-12
+
+
+@pytest.mark.parametrize("sigma, verdict", [(0.1, "holds"), (0.16, "holds"), (0.3, "fails"), (0.8, "fails")])
+def test_eq28_literal_holds_below_k_e1_over_lambda_max_and_fails_above(paper, sigma, verdict):
+    # paper's graph, edges 1-2 and 1-3: L = [[2, -1, -1], [-1, 1, 0], [-1, 0, 1]], spectrum {0, 1, 3};
+    # the literal bound is k_e1 / lambda_max = 0.5 / 3 (sigma = 0.3 satisfies eq28, 0.5, not the literal one)
+    L = np.array([[2, -1, -1], [-1, 1, 0], [-1, 0, 1]], dtype=float)
+    bound = paper.gains.k_e1 / np.linalg.eigvalsh(L).max()
+    assert bound == pytest.approx(1 / 6)
+    sc = paper.with_changes(measurement=MeasurementQuantizer("logarithmic", sigma, paper.measurement.u0))
+    r = control_claims.check_eq28_literal(theorem1(sc))
+    assert r.verdict == verdict and r.worst == pytest.approx(bound - sigma, abs=1e-12), r.detail
+    if verdict == "holds":
+        assert r.violations == 0 and r.counterexample is None
+    else:
+        assert r.violations == 1 and r.counterexample["sigma"] == sigma
+        assert r.counterexample["sigma_max_literal"] == pytest.approx(bound)
+
+
+def test_eq28_literal_is_strict_at_its_bound(paper):
+    th = theorem1(paper)
+    r = control_claims.check_eq28_literal(dataclasses.replace(th, sigma=th.sigma_max_literal))
+    assert r.verdict == "fails" and r.worst == 0 and r.counterexample["sigma"] == th.sigma_max_literal
+
+
+@pytest.mark.parametrize("name, verdict", [("paper-admissible", "holds"), ("paper", "fails")])
+def test_eq66_printed_holds_on_paper_admissible_and_fails_on_paper_with_distributed_observers(name, verdict):
+    from auvsym.verification.observer_bound import observer_checks
+    from auvsym.verification.samplers import fleet_samples
+    sc = distributed(name)
+    th = theorem1(sc)
+    printed, corrected = observer_checks(FleetLyapunov(sc, th), rng(), fleet_samples(rng(), sc, N))
+    assert printed.id == "eq66-printed" and printed.samples == N
+    assert printed.verdict == verdict and corrected.verdict == "holds", (printed.detail, corrected.detail)
+    if verdict == "holds":
+        assert printed.violations == 0 and printed.counterexample is None
+        assert printed.worst_relative >= -LYAPUNOV_RTOL
+    else:
+        cex = printed.counterexample
+        assert printed.violations > 0 and cex["lhs"] > cex["rhs"]
+        # the printed right-hand side at the counterexample, from its own p, v and V3 (mu = beta/2):
+        # -(beta - mu) V3 + kappa + |v - k_e1 p|^2 / (2 mu), and the corrected one holds there
+        mu, k_e1, lmax = th.beta / 2, sc.gains.k_e1, sc.graph.lambda_max
+        base = -(th.beta - mu) * cex["V3"] + th.kappa
+        assert cex["rhs"] == pytest.approx(base + np.sum((cex["v"] - k_e1 * cex["p"]) ** 2) / (2 * mu), rel=1e-9)
+        assert cex["lhs"] <= base + lmax * np.sum((cex["v"] + k_e1 * cex["p"]) ** 2) / (2 * mu)
+        assert np.any(cex["v"] != 0)  # an observer error: without one (66) is eq54 with beta/2
+
+
 def test_log_sector_fails_for_a_wrong_level(paper):
     m = paper.measurement
     bad = lambda u: ca.if_else(ca.fabs(u) > 1, 1.9, 1) * log_quantize(u, m.sigma, m.u0)
@@ -379,12 +526,45 @@ def admissible():
     return load_scenario("paper-admissible")
 
 
-def test_eq54_fails_for_inflated_beta_or_no_kappa():
-    sc = admissible()
-    good = lyapunov_checks(sc, theorem1(sc), rng(), N)[2]
-    assert good.id == "eq54" and good.holds, good.detail
-    bad = lyapunov_checks(sc, theorem1(sc, beta=100 * theorem1(sc).beta, kappa=0.0), rng(), N)[2]
-    assert not bad.holds and bad.violations > 0
+@pytest.fixture(scope="module")
+def admissible_lyapunov():
+    """The Lyapunov checks on paper-admissible (N samples, seed 0), with
+    Theorem 1's constants (``"own"``) and with inflated ones (``"inflated"``:
+    beta and beta' times 100, kappa = kappa' = 0), each computed once on first
+    use: ``{which: (Theorem1, {check id: CheckResult})}``."""
+    sc, cache = admissible(), {}
+
+    def get(which):
+        if which not in cache:
+            th = theorem1(sc)
+            if which == "inflated":
+                rep = th.repaired
+                th = dataclasses.replace(theorem1(sc, beta=100 * th.beta, kappa=0.0),
+                                         repaired=dict(rep, beta=100 * rep["beta"], kappa=0.0))
+            cache[which] = th, {c.id: c for c in lyapunov_checks(sc, th, rng(), N)}
+        return cache[which]
+    return get
+
+
+@pytest.mark.parametrize("cid", ["eq54", "eq54-repaired"])
+@pytest.mark.parametrize("constants, verdict", [("own", "holds"), ("inflated", "fails")])
+def test_eq54_and_the_repaired_one_hold_with_their_constants_and_fail_with_inflated_ones(admissible_lyapunov, cid,
+                                                                                      constants, verdict):
+    """V3_dot <= -beta V3 + kappa on paper-admissible: it holds with the
+    constants of (51), (55) (eq54) and of the repaired Theorem 1
+    (eq54-repaired), and fails when beta is 100 times too large and kappa 0
+    (then near V3 = 0 nothing is left to absorb V3_dot's positive part)."""
+    th, checks = admissible_lyapunov(constants)
+    r = checks[cid]
+    assert r.verdict == verdict and r.samples == N, r.detail
+    beta, kappa = (th.beta, th.kappa) if cid == "eq54" else (th.repaired["beta"], th.repaired["kappa"])
+    if verdict == "holds":
+        assert r.violations == 0 and r.counterexample is None and r.worst_relative >= -LYAPUNOV_RTOL
+    else:
+        cex = r.counterexample
+        assert r.violations > 0 and cex["lhs"] > cex["rhs"] and cex["margin"] < 0
+        # the right-hand side judged is the one of these constants, at the counterexample's V3
+        assert cex["rhs"] == pytest.approx(-beta * cex["V3"] + kappa, rel=1e-9, abs=1e-12)
 
 
 def test_eq54_fails_for_wrong_sign_of_tau():
