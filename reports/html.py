@@ -54,8 +54,8 @@ def _e(text):
     return html.escape(str(text))
 
 
-def _table(header, rows):
-    out = ["<table><tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr>"]
+def _table(header, rows, table_id=None):
+    out = [("<table>" if table_id is None else f"<table id='{_e(table_id)}'>") + "<tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr>"]
     for row in rows:
         out.append("<tr>" + "".join(f"<td>{cell}</td>" for cell in row) + "</tr>")
     out.append("</table>")
@@ -75,7 +75,7 @@ def render(report, figure_paths):
              f"<p>{_e(r['summary'])}</p>"]
 
     parts.append("<h2 id='scenario'>The scenario at a glance</h2>")
-    parts.append(f"<p>{_e(sc['description'])}</p>")
+    parts.append(f"<p class='description'>{_e(sc['description'])}</p>")
     parts.append(_table(["AUV", "vehicle", "eta0 (m, rad)", "nu0", "offset d_i (m)", "pinned"],
                         [[str(k + 1), _e(a["vehicle"]), fmt(a["eta0"]), fmt(a["nu0"]), fmt(a["offset"]),
                           fmt(a["pinned"])] for k, a in enumerate(sc["agent"])]))
@@ -129,7 +129,7 @@ def render(report, figure_paths):
                      f"samples {fmt(c['samples'])}, violations {fmt(c['violations'])}, worst margin {_e(fmt(c['worst']))}"
                      + (f" (relative {_e(fmt(c['worst_relative']))})" if isinstance(c["worst_relative"], float) else "")
                      + f"<br>{_e(c['detail'])}{opt}{cex}"])
-    parts.append(_table(["id", "the paper's claim", "verdict", "reading / method", "evidence"], rows))
+    parts.append(_table(["id", "the paper's claim", "verdict", "reading / method", "evidence"], rows, "ledger"))
     if led["bounds"]:
         parts.append("<p>Ultimate bounds: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in _flat(led["bounds"]))) + "</p>")
     parts.append(f"<p>{_e(led['bounds_reason'])}</p>")

@@ -2,6 +2,7 @@
 and simulate commands' own."""
 
 import base64
+import html.parser
 import io
 import json
 import re
@@ -15,10 +16,13 @@ import pytest
 from auvsym.cli import main
 from auvsym.reports import figures
 from auvsym.reports.html import fmt, numbers
+from auvsym.verification.ledger import CHECK_IDS
 
 # its module fixtures are computed once: every test of the module on one xdist worker
 pytestmark = [pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler"), pytest.mark.xdist_group("report")]
 PAPER = (Path(__file__).parents[1] / "auvsym" / "data" / "scenarios" / "paper.toml").read_text()
+#: The scenario's free-text description, shown on the page: markup in it must come out as text.
+HOSTILE = '<script>alert(1)</script> "><img src=x onerror=alert(1)>'
 SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "jumps", "load", "sweeps", "plausibility", "stamp")
 
 
@@ -26,7 +30,9 @@ SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "jumps", "load
 def short_paper(tmp_path_factory):
     d = tmp_path_factory.mktemp("scen")
     path = d / "paper-short.toml"
-    path.write_text(PAPER.replace("duration = 60.0", "duration = 2.0").replace('name = "paper"', 'name = "paper-short"'))
+    text = PAPER.replace("duration = 60.0", "duration = 2.0").replace('name = "paper"', 'name = "paper-short"')
+    text = re.sub(r"(?m)^description = .*$", lambda _: f"description = '{HOSTILE}'", text)  # a TOML literal string
+    path.write_text(text)
     return str(path)
 
 
@@ -48,29 +54,218 @@ def test_report_exit_code_follows_verify_and_writes_everything(report_run, short
     assert len(list(out.glob("fig*.png"))) == 11
 
 
-def test_every_section_present(report_run):
-    _, out = report_run
-    page = (out / "index.html").read_text()
-    for sec in SECTIONS:
-        assert f"id='{sec}'" in page, sec
-    assert "http://" not in page and "https://" not in page  # no external resources
+# ----- the page, parsed: a strict HTML checker and a small DOM -------------------
+
+#: Elements without an end tag (WHATWG HTML, "void elements").
+VOID = frozenset("area base br col embed hr img input link meta source track wbr".split())
+#: Start tags before which a browser closes an open <p> (the "in body" insertion
+#: mode): inside a <p> they are mis-nested, whatever the source's end tags say.
+CLOSES_P = frozenset("address article aside blockquote details dialog div dl fieldset figcaption figure footer form "
+                     "h1 h2 h3 h4 h5 h6 header hr main menu nav ol p pre section summary table ul".split())
+#: Elements that may only sit directly inside one of the listed parents.
+PARENTS = {"tr": {"table", "thead", "tbody", "tfoot"}, "td": {"tr"}, "th": {"tr"},
+           "thead": {"table"}, "tbody": {"table"}, "tfoot": {"table"}, "li": {"ul", "ol"},
+           "summary": {"details"}, "figcaption": {"figure"}, "head": {"html"}, "body": {"html"}}
 
 
-def test_every_image_decodes(report_run):
+class Node:
+    """An element of the parsed page (``tag``, ``attrs``, ``children``: Nodes and strings)."""
+
+    def __init__(self, tag, attrs, parent):
+        self.tag, self.attrs, self.parent, self.children = tag, attrs, parent, []
+
+    def iter(self):
+        """This element and every element below it, in document order."""
+        yield self
+        for c in self.children:
+            if isinstance(c, Node):
+                yield from c.iter()
+
+    def find_all(self, tag):
+        return [n for n in self.iter() if n.tag == tag]
+
+    def elements(self, tag=None):
+        """The child elements (of `tag`)."""
+        return [c for c in self.children if isinstance(c, Node) and (tag is None or c.tag == tag)]
+
+    @property
+    def text(self):
+        """The text content: every text node below, in order."""
+        return "".join(c if isinstance(c, str) else c.text for c in self.children)
+
+
+class StrictHTML(html.parser.HTMLParser):
+    """`html.parser` made strict: `errors` lists every non-void element left
+    open or closed out of order, every stray end tag, end tags and
+    self-closing syntax on the wrong kind of element, elements outside their
+    parent (a td outside a tr, a table inside a p, ...), duplicate
+    attributes and duplicate ids, with their line numbers."""
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.root = Node("#document", {}, None)
+        self.stack, self.ids, self.errors, self.doctype = [self.root], {}, [], None
+
+    def _error(self, what):
+        self.errors.append(f"line {self.getpos()[0]}: {what}")
+
+    def handle_decl(self, decl):
+        self.doctype = decl
+
+    def handle_starttag(self, tag, attrs):
+        parent = self.stack[-1]
+        names = [k for k, _ in attrs]
+        if len(set(names)) != len(names):
+            self._error(f"<{tag}> repeats an attribute: {names}")
+        if parent.tag == "p" and tag in CLOSES_P:
+            self._error(f"<{tag}> inside <p> (a browser closes the p before it)")
+        if tag in PARENTS and parent.tag not in PARENTS[tag]:
+            self._error(f"<{tag}> inside <{parent.tag}>, not in {sorted(PARENTS[tag])}")
+        node = Node(tag, dict(attrs), parent)
+        parent.children.append(node)
+        if "id" in node.attrs:
+            if node.attrs["id"] in self.ids:
+                self._error(f"duplicate id {node.attrs['id']!r} (first on line {self.ids[node.attrs['id']]})")
+            self.ids.setdefault(node.attrs["id"], self.getpos()[0])
+        if tag not in VOID:
+            self.stack.append(node)
+
+    def handle_startendtag(self, tag, attrs):
+        if tag not in VOID:
+            self._error(f"<{tag}/>: self-closing syntax on a non-void element (it stays open)")
+        self.handle_starttag(tag, attrs)
+
+    def handle_endtag(self, tag):
+        if tag in VOID:
+            self._error(f"</{tag}>: end tag of a void element")
+            return
+        if self.stack[-1].tag == tag:
+            self.stack.pop()
+            return
+        open_tags = [n.tag for n in self.stack[1:]]
+        if tag not in open_tags:
+            self._error(f"stray </{tag}> (open: {open_tags})")
+            return
+        k = len(open_tags) - open_tags[::-1].index(tag)   # the innermost open <tag>
+        self._error(f"</{tag}> closes <{tag}> with {open_tags[k:]} still open inside it")
+        del self.stack[k:]
+
+    def handle_data(self, data):
+        self.stack[-1].children.append(data)
+
+    def close(self):
+        super().close()
+        if len(self.stack) > 1:
+            self._error(f"unclosed at the end: {[n.tag for n in self.stack[1:]]}")
+
+
+def parse_strict(text):
+    """``(root, errors)`` of `text` by `StrictHTML`."""
+    p = StrictHTML()
+    p.feed(text)
+    p.close()
+    if p.doctype is None or p.doctype.lower() != "doctype html":
+        p.errors.append(f"no <!DOCTYPE html> (found {p.doctype!r})")
+    return p.root, p.errors
+
+
+@pytest.mark.parametrize("snippet, fault", [
+    ("<div><p>a</p></div>", None),
+    ("<table><tr><td>a<br>b</td></tr></table><img src='x'>", None),
+    ("<table><tr><td>a</td></tr>", "unclosed"),
+    ("<table><tr><td>a</table>", "still open"),
+    ("<div><span>a</div></span>", "still open"),
+    ("<p>a</p></p>", "stray"),
+    ("<p>a<table><tr><td>b</td></tr></table></p>", "inside <p>"),
+    ("<table><td>a</td></table>", "inside <table>"),
+    ("<p id='x'>a</p><div id='x'></div>", "duplicate id"),
+    ("<br></br>", "void"),
+    ("<div/>", "self-closing"),
+    ("<html><body></body></html>", "DOCTYPE"),
+    ("<!DOCTYPE html><html><body><p>a</body></html>", "still open"),
+])
+def test_the_strict_checker_finds_each_fault(snippet, fault):
+    _, errors = parse_strict(snippet if snippet.startswith(("<html", "<!")) else "<!DOCTYPE html>" + snippet)
+    if fault is None:
+        assert errors == []
+    else:
+        assert errors and any(fault in e for e in errors), errors
+
+
+@pytest.fixture(scope="module")
+def page(report_run):
+    """index.html parsed: ``(root, errors, report.json)``."""
     _, out = report_run
-    page = (out / "index.html").read_text()
-    images = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", page)
+    root, errors = parse_strict((out / "index.html").read_text())
+    return root, errors, json.loads((out / "report.json").read_text())
+
+
+def by_id(root, element_id):
+    found = [n for n in root.iter() if n.attrs.get("id") == element_id]
+    assert len(found) == 1, (element_id, len(found))
+    return found[0]
+
+
+def test_the_page_is_well_formed(page):
+    _, errors, _ = page
+    assert errors == []
+
+
+def test_every_section_present_in_order_and_nothing_external(page):
+    root, _, _ = page
+    assert [h.attrs.get("id") for h in root.find_all("h2")] == list(SECTIONS)
+    # self-contained: no script, no stylesheet link, every src a data URI
+    assert not root.find_all("script") and not root.find_all("link")
+    sources = [n.attrs.get("src") or n.attrs.get("href") for n in root.iter() if "src" in n.attrs or "href" in n.attrs]
+    assert sources and all(s.startswith("data:image/png;base64,") for s in sources), [s[:40] for s in sources]
+
+
+def test_the_ledger_rows_are_report_json_s_row_by_row(page):
+    root, _, report = page
+    table = by_id(root, "ledger")
+    header, *rows = table.elements("tr")
+    names = [th.text for th in header.elements("th")]
+    col_id, col_verdict = names.index("id"), names.index("verdict")
+    shown = [(tr.elements("td")[col_id].text, tr.elements("td")[col_verdict].text) for tr in rows]
+    expected = [(c["id"], c["verdict"]) for c in report["verify"]["checks"]]
+    assert [(i, v.lower()) for i, v in shown] == expected
+    assert len(expected) == len(CHECK_IDS) and {v for _, v in expected} == {"holds", "fails", "n/a"}
+    # each verdict cell carries its colour class (none for n/a)
+    for tr, (_, verdict) in zip(rows, expected):
+        (span,) = tr.elements("td")[col_verdict].elements("span")
+        assert span.attrs["class"] == ("" if verdict == "n/a" else verdict)
+
+
+def test_the_description_is_text_not_markup(page):
+    root, _, report = page
+    assert report["scenario"]["description"] == HOSTILE
+    assert not root.find_all("script")
+    assert not [n for n in root.iter() if any(k.startswith("on") for k in n.attrs)]  # no event handler anywhere
+    assert all(img.attrs["src"].startswith("data:image/png;base64,") for img in root.find_all("img"))
+    (p,) = [n for n in root.find_all("p") if "description" in n.attrs.get("class", "").split()]
+    assert p.children == [HOSTILE]  # one text node, the original string
+
+
+def test_every_image_decodes(page):
+    root, _, _ = page
+    images = root.find_all("img")
     assert len(images) == 11
-    for b64 in images:
-        img = matplotlib.image.imread(io.BytesIO(base64.b64decode(b64)), format="png")
-        assert img.shape[0] > 100 and img.shape[1] > 100
+    for img in images:
+        data = base64.b64decode(img.attrs["src"].removeprefix("data:image/png;base64,"), validate=True)
+        assert data.startswith(b"\x89PNG\r\n\x1a\n")
+        pixels = matplotlib.image.imread(io.BytesIO(data), format="png")
+        assert pixels.shape[0] > 100 and pixels.shape[1] > 100, img.attrs.get("alt")
+        # the caption next to it is the figure's own
+        assert img.parent.tag == "figure" and img.parent.elements("figcaption")
 
 
-def test_every_number_of_report_json_is_on_the_page(report_run):
-    _, out = report_run
-    page = (out / "index.html").read_text()
-    report = json.loads((out / "report.json").read_text())
-    missing = [x for x in numbers(report) if fmt(x) not in page]
+def test_every_number_of_report_json_is_in_the_page_s_text(page):
+    # the text nodes only (attributes, the embedded images and the style sheet excluded)
+    root, _, report = page
+    text = "\n".join(c for n in root.iter() if n.tag != "style" for c in n.children if isinstance(c, str))
+    # whole numbers, so that 0.5 is not found inside 10.5 or eq54 as 54
+    shown = set(re.findall(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]\d+)?(?![\w]|\.\d)", text))
+    missing = [x for x in numbers(report) if fmt(x) not in shown]
     assert not missing, missing[:20]
     assert sum(1 for _ in numbers(report)) > 500
 
