@@ -107,4 +107,5 @@ def test_v3_dot_by_hand_equals_the_verifications(paper):
         assert V3 == pytest.approx(v["V3"][k], rel=1e-9)
         # rel 1e-7: V3_dot sums terms up to ~1e6 that cancel to its value
         assert V3dot == pytest.approx(v["V3dot_lo"][k], rel=1e-7, abs=1e-9 * v["scale54"][k])
-    assert compared >= 25  # most samples are off the edges
+    # most samples are off the edges (the 25: regression pin: copied from auvsym's output, not an independent oracle)
+    assert compared >= 25

@@ -235,7 +235,9 @@ def test_a_second_compile_of_the_controllers_comes_from_the_cache(tmp_path, monk
     sc = heterogeneous(tmp_path)  # two vehicle types: two libraries
     first = compile_controllers(sc, tmp_path / "a")
     calls = len(log.read_text().splitlines())
-    assert calls == 4  # per library: the controller's object and a link (no API: it carries the gains)
+    # per library: the controller's object and a link (no API: it carries the gains); the count of
+    # compiler calls is a regression pin: copied from auvsym's output, not an independent oracle
+    assert calls == 4
     second = compile_controllers(sc, tmp_path / "b")
     assert len(log.read_text().splitlines()) == calls
     assert first.libraries == second.libraries and len(set(first.libraries)) == 2
@@ -290,6 +292,8 @@ def test_a_divergence_in_the_pipeline_is_found_and_described_as_in_the_single_ch
         with pytest.raises(DivergenceError) as exc:
             run(jit)
         errors.append(exc.value)
+    # step 13, t = 0.0052 s, agent 1: regression pin: copied from auvsym's output, not an independent
+    # oracle; that the two chains agree is the test
     assert str(errors[0]) == str(errors[1]) and "step 13 (t = 0.0052 s), agent 1" in str(errors[0])
     assert errors[0].result.summary.jit == "chunk"
     assert errors[0].result.data["t"].size == 3  # the samples of steps 0, 5 and 10
@@ -380,7 +384,9 @@ def test_other_gains_share_the_controller_library_and_the_compiled_chunks(tmp_pa
     other = base.with_values({"quantizer.input.delta": 0.5, "gains.k_ev": 250.0})
     first = _c_run(base, tmp_path, duration=0.2)(True)
     compiles = len(compiler_log.read_text().splitlines())
-    assert compiles == 4  # the controller (an object and a link), then the two chunks
+    # the controller (an object and a link), then the two chunks (the count: regression pin: copied from
+    # auvsym's output, not an independent oracle)
+    assert compiles == 4
     c_other = compile_controllers(other, tmp_path / "other")
     assert c_other.libraries == compile_controllers(base, tmp_path / "base").libraries
     run = lambda jit: simulate(other, list(c_other.functions), "c", libraries=list(c_other.libraries),  # noqa: E731

@@ -176,6 +176,8 @@ def test_more_mutated_inputs_give_a_clean_exit(slow_outcomes, seed):
 def test_the_mutations_reach_verify():
     # a fuzzer whose inputs all fail to load would test only the loader
     loads = sum(run_seed_show_only(s) == 0 for s in range(60))
+    # the band is set around the count auvsym gave (regression pin: copied from auvsym's output, not an
+    # independent oracle)
     assert 10 <= loads <= 50, loads
 
 

@@ -32,7 +32,9 @@ def test_flow_plus_jumps_is_the_change_of_V3(paper_runs):
     A missed jump would leave it at the jump's size, thousands here."""
     coarse, fine = paper_runs
     for j in (coarse, fine):
-        assert j["jumps"] > 0 and j["jump_increase"] > 1e3  # the paper's run does jump, by a lot
+        # the paper's run does jump, by a lot (the 1e3: regression pin: copied from auvsym's output, not an
+        # independent oracle)
+        assert j["jumps"] > 0 and j["jump_increase"] > 1e3
         # 1e-4 of the total flow: the trapezoid's error at dt = 1e-4 on V3_dot's fast transient
         assert abs(j["residual"]) < 1e-4 * abs(j["flow_change"])
         assert j["V3_end"] - j["V3_start"] == pytest.approx(j["flow_change"] + j["jump_change"] + j["residual"],

@@ -13,6 +13,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+from auvsym.app import DELTAS, SIGMAS
 from auvsym.cli import main
 from auvsym.reports import figures
 from auvsym.reports.html import fmt, numbers
@@ -267,6 +268,7 @@ def test_every_number_of_report_json_is_in_the_page_s_text(page):
     shown = set(re.findall(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]\d+)?(?![\w]|\.\d)", text))
     missing = [x for x in numbers(report) if fmt(x) not in shown]
     assert not missing, missing[:20]
+    # the 500: regression pin: copied from auvsym's output, not an independent oracle
     assert sum(1 for _ in numbers(report)) > 500
 
 
@@ -386,4 +388,5 @@ def test_every_sweep_point_of_the_report_ran(report_run):
     _, out = report_run
     sweeps = json.loads((out / "report.json").read_text())["sweeps"]
     rows = sweeps["sigma"] + sweeps["delta"]
-    assert len(rows) == 13 and all(r["status"] == "ok" for r in rows), [r["reason"] for r in rows]
+    assert len(rows) == len(SIGMAS) + len(DELTAS), len(rows)
+    assert all(r["status"] == "ok" for r in rows), [r["reason"] for r in rows]

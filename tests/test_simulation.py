@@ -189,6 +189,7 @@ def test_cli_text_shows_the_load_and_the_jumps_and_docs_name_every_key(tmp_path,
     out = tmp_path / "sim"
     assert main(["simulate", "paper", "--duration", "0.05", "--controller", "casadi", "--out", str(out)]) == 0
     text = capsys.readouterr().out
+    # float64: 3 coordinates x 64 bits every dt = 1e-4 s = 1.92 Mbit/s a link; the paper's graph has 4 directed links
     assert "bits per link (4 links" in text and "send-on-change" in text and "float64 1.92 Mbit/s" in text
     assert "longest hold" in text and "V3 jumps: V3 went from" in text
     summary = json.loads((out / "summary.json").read_text())

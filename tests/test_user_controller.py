@@ -28,7 +28,8 @@ pytestmark = pytest.mark.xdist_group("user_controller")
 #: `MUTATIONS` are not caught, and rightly so on this scenario: their edit
 #: adds a term linear in e_v that -k_ev |e_v|^2 (k_ev = 1000) dominates, and
 #: eq. (54) holds for them on the samples and the optimizer's points
-#: (README, "Your own controller").
+#: (README, "Your own controller"). Which ones are caught is a regression pin:
+#: copied from auvsym's output, not an independent oracle.
 CAUGHT = ("no-M-alpha-dot", "no-coriolis", "no-damping", "alpha-frame", "k-ev-sign", "k-ev-gain",
           "alpha-dot-frozen", "offset-ignored", "consensus-sign", "alpha-T-inverse", "tau-equals-A")
 

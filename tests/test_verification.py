@@ -84,11 +84,15 @@ def test_admissible_scenario(capsys_module):
     assert d["l"] == pytest.approx(-0.3) and d["bounds_applicable"] is True
     assert d["bounds"]["e_cc"] == pytest.approx(np.sqrt(2 * d["kappa"] / d["beta"]))
     # findings (eq30 among them) are shown, not counted: exit 0 iff nothing blocks
+    # (regression pin: copied from auvsym's output, not an independent oracle: that eq30 fails here)
     assert code == 0 and d["blocking"] == [] and "eq30" in d["failed"]
 
 
 #: Every verdict of the two built-in scenarios at the default budget and seed
 #: (issue 15). paper-admissible differs from paper in eq28 and eq54 only.
+#: Regression pin: copied from auvsym's output, not an independent oracle (the
+#: sampled verdicts, eq30, eq54, remark4, ..., are what the code found; the
+#: tests that drive each check both ways are the evidence that it can decide).
 PINNED = {
     "P1": "holds", "P2-printed": "fails", "P2": "holds", "P3": "holds", "eq8-printed": "fails",
     "log-sector": "holds", "lemma1": "holds", "eq45": "holds", "eq28": "fails", "eq28-literal": "fails",
@@ -112,6 +116,7 @@ def test_every_headline_verdict_is_pinned(capsys_module, name):
 def test_the_optimizer_goes_at_least_as_far_as_the_samples(capsys_module):
     # paper: a violation of eq54 at least as large; paper-admissible: a closest
     # approach at least as close; both reported with the optimizer's point
+    # (which one violates: regression pin: copied from auvsym's output, not an independent oracle)
     for name, violates in (("paper", True), ("paper-admissible", False)):
         eq54 = by_id(capsys_module(name)[1])["eq54"]
         f = eq54["falsification"]
@@ -172,7 +177,9 @@ def test_eq66_holds_corrected_and_the_printed_one_fails_on_paper(name, printed):
     led = app.verify(distributed(name), falsify=0)  # the default samples and seed
     p, c = led["eq66-printed"], led["eq66"]
     assert c.verdict == "holds" and p.verdict == printed, (p.detail, c.detail)
-    if printed == "fails":  # every violation is an aimed sample: the cross term, short of lambda_max(L)
+    # every violation is an aimed sample: the cross term, short of lambda_max(L)
+    # (regression pin: copied from auvsym's output, not an independent oracle)
+    if printed == "fails":
         assert p.counterexample["lhs"] > p.counterexample["rhs"]
         assert f"{p.violations} of 10000 samples violate it ({p.violations} with Delta_o aimed" in p.detail
     # and the corrected bound fails with inflated constants (as eq54 does): the check can fail
@@ -355,7 +362,10 @@ def test_P1_holds_for_remus_and_fails_for_an_M_that_is_not_symmetric_positive_de
         assert r.violations == 0 and r.counterexample is None and r.worst == pytest.approx(lam) and lam > 0
     else:
         assert r.violations == 1 and r.worst <= 0
-        assert (r.counterexample["lambda_min"] < 0) if why == "lambda_min" else (r.counterexample["asymmetry"] == asym > 0)
+        if why == "lambda_min":
+            assert r.counterexample["lambda_min"] < 0 and lam < 0
+        else:
+            assert r.counterexample["asymmetry"] == asym > 0
 
 
 @pytest.mark.parametrize("mass", [31.029385, 45.0], ids=["remus100", "heavier"])
@@ -571,6 +581,7 @@ def test_eq54_fails_for_wrong_sign_of_tau():
     sc = admissible()
     edit = lambda s, tau, e_v, a: (-tau, e_v, a)
     r = lyapunov_checks(sc, theorem1(sc), rng(), N, controller=wrap_controller(edit))[2]
+    # the tenth: regression pin: copied from auvsym's output, not an independent oracle
     assert not r.holds and r.violations > N / 10
 
 
