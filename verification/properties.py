@@ -35,10 +35,12 @@ def check_P1(scenario):
         if asym > 0 or lam <= 0:
             bad = {"vehicle": v.label, "asymmetry": asym, "lambda_min": lam}
         worst = min(worst, lam if asym == 0 else -asym)
+    detail = (f"min eigenvalue of M = {worst:.6g} (> 0); M - M^T = 0 exactly" if bad is None else
+              f"{bad['vehicle']}: max |M - M^T| = {bad['asymmetry']:.6g}, min eigenvalue (of M's lower "
+              f"triangle, mirrored) = {bad['lambda_min']:.6g}: M is not symmetric positive definite")
     return CheckResult(
         "P1", "P1: the inertia matrix M is symmetric positive definite (section 2.1)",
-        "paper", "exact", bad is None, 0, int(bad is not None), worst, bad,
-        f"min eigenvalue of M = {worst:.6g} (> 0); M - M^T = 0 exactly")
+        "paper", "exact", bad is None, 0, int(bad is not None), worst, bad, detail)
 
 
 def check_P2_printed(scenario, rng, samples):
