@@ -221,3 +221,121 @@ def test_testbench_accepts_well_formed_rows(built, tmp_path, row):
     res = subprocess.run([str(bench), str(inp)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert [r.split(",")[0] for r in res.stdout.splitlines()[1:]] == ["0", "0"]
+
+
+# ----- every status code of the C API, through a small C driver --------------
+
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "@PREFIX@_api.h"
+
+/* usage: driver MODE FIELD INDEX VALUE; MODE is ok, null_in or null_out.
+ * Prints the status and whether *out was left untouched. */
+int main(int argc, char** argv) {
+    @PREFIX@_input in;
+    @PREFIX@_output out;
+    double* fields[8];
+    const char* names[8] = {"eta", "nu", "consensus", "consensus_rate", "ref", "att_ref", "offset", "gains"};
+    int k, status, untouched = 1;
+    if (argc != 5) {
+        return 2;
+    }
+    memset(&in, 0, sizeof in);
+    in.eta[0] = 1.0; in.eta[3] = 0.1; in.eta[4] = -0.2; in.eta[5] = 0.3;
+    in.nu[0] = 0.5; in.nu[4] = 0.01;
+    in.consensus[1] = 0.2; in.ref[0] = 0.5; in.ref[3] = 0.3; in.att_ref[5] = 0.02; in.offset[2] = -1.0;
+    memcpy(in.gains, @PREFIX@_scenario_gains, sizeof in.gains);
+    fields[0] = in.eta; fields[1] = in.nu; fields[2] = in.consensus; fields[3] = in.consensus_rate;
+    fields[4] = in.ref; fields[5] = in.att_ref; fields[6] = in.offset; fields[7] = in.gains;
+    for (k = 0; k < 8; ++k) {
+        if (strcmp(argv[2], names[k]) == 0) {
+            fields[k][atoi(argv[3])] = strtod(argv[4], NULL);
+        }
+    }
+    for (k = 0; k < 6; ++k) {
+        out.tau[k] = out.e_v[k] = out.alpha[k] = 12345.0;
+    }
+    status = @PREFIX@_eval(strcmp(argv[1], "null_in") == 0 ? NULL : &in,
+                           strcmp(argv[1], "null_out") == 0 ? NULL : &out);
+    for (k = 0; k < 6; ++k) {
+        untouched = untouched && out.tau[k] == 12345.0 && out.e_v[k] == 12345.0 && out.alpha[k] == 12345.0;
+    }
+    printf("%d %d\n", status, untouched);
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def driver(built):
+    gen, _, _ = built
+    src = gen.out_dir / "status_driver.c"
+    src.write_text(DRIVER.replace("@PREFIX@", gen.prefix))
+    exe = gen.out_dir / "status_driver"
+    subprocess.run([CC, *STRICT, f"-I{gen.out_dir}", str(src), str(gen.files["api_c"]), str(gen.files["c"]),
+                    "-Wno-unused-parameter", "-o", str(exe), "-lm"], check=True, capture_output=True)
+    return exe, gen.manifest["api"]["status"]
+
+
+def _pitch_limit():
+    from auvsym.kinematics import PITCH_LIMIT
+    return float(PITCH_LIMIT)
+
+
+def _delta_max():
+    from auvsym.control_law import DELTA_MAX
+    return float(DELTA_MAX)
+
+
+# (mode, field, index, value, status). E_EVAL (5) is unreachable from any
+# input: the generated CasADi function returns nonzero only if a function it
+# calls does, and every function it calls is an SX function, which always
+# returns 0; the check in api.c guards against future plugins.
+STATUS_CASES = [
+    ("ok", "eta", 0, "1.0", "OK"),
+    ("ok", "gains", 4, "0", "OK"),                                   # delta = 0 is admissible
+    ("ok", "gains", 5, "0", "OK"),                                   # tau_min = 0 is admissible
+    ("ok", "gains", 4, repr(np.nextafter(_delta_max(), 0)), "OK"),   # delta just below 1/x*
+    ("ok", "eta", 4, repr(np.nextafter(_pitch_limit(), 0)), "OK"),   # pitch just inside the limit
+    ("null_in", "eta", 0, "0", "E_NULL"),
+    ("null_out", "eta", 0, "0", "E_NULL"),
+    *[("ok", f, 0, v, "E_NONFINITE_INPUT") for f in ("eta", "nu", "consensus", "consensus_rate", "ref",
+                                                     "att_ref", "offset", "gains") for v in ("nan", "inf")],
+    ("ok", "att_ref", 8, "-inf", "E_NONFINITE_INPUT"),
+    ("ok", "eta", 4, repr(_pitch_limit()), "E_PITCH"),               # |theta| >= limit: the edge itself
+    ("ok", "eta", 4, repr(-_pitch_limit()), "E_PITCH"),
+    ("ok", "att_ref", 1, repr(_pitch_limit()), "E_PITCH"),
+    ("ok", "att_ref", 1, "-3.0", "E_PITCH"),
+    ("ok", "gains", 0, "0", "E_GAINS"),                              # k_e1 <= 0
+    ("ok", "gains", 1, "-1", "E_GAINS"),                             # k_e2 <= 0
+    ("ok", "gains", 2, "0", "E_GAINS"),                              # k_ev <= 0
+    ("ok", "gains", 3, "0", "E_GAINS"),                              # epsilon <= 0 (a division by 0)
+    ("ok", "gains", 3, "-0.05", "E_GAINS"),                          # epsilon < 0 (finite outputs)
+    ("ok", "gains", 4, "-1e-300", "E_GAINS"),                        # delta < 0
+    ("ok", "gains", 4, repr(_delta_max()), "E_GAINS"),               # delta >= 1/x*
+    ("ok", "gains", 5, "-1e-300", "E_GAINS"),                        # tau_min < 0
+    ("ok", "gains", 5, "-1", "E_GAINS"),
+    ("ok", "nu", 0, "1e200", "E_NONFINITE_OUTPUT"),                  # C(nu) nu overflows
+]
+
+
+@pytest.mark.parametrize("mode,field,index,value,status", STATUS_CASES,
+                         ids=[f"{s}-{m}-{f}{i}={v}" for m, f, i, v, s in STATUS_CASES])
+def test_api_returns_each_status_code(driver, mode, field, index, value, status):
+    exe, codes = driver
+    res = subprocess.run([str(exe), mode, field, str(index), value], capture_output=True, text=True, check=True)
+    got, untouched = (int(t) for t in res.stdout.split())
+    assert got == codes[status], (got, status)
+    # on error *out is untouched, except for E_NONFINITE_OUTPUT (api.h)
+    if mode != "null_out":
+        assert untouched == (status not in ("OK", "E_NONFINITE_OUTPUT"))
+
+
+def test_manifest_lists_every_status_of_the_header(built):
+    gen, _, _ = built
+    header = dict(re.findall(rf"#define {gen.prefix.upper()}_(OK|E_\w+) (\d+)", gen.files["api_h"].read_text()))
+    assert {k: int(v) for k, v in header.items()} == gen.manifest["api"]["status"]
+    covered = {s for *_, s in STATUS_CASES}
+    assert set(gen.manifest["api"]["status"]) - covered == {"E_EVAL"}  # unreachable, see STATUS_CASES

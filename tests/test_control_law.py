@@ -231,3 +231,109 @@ def test_kinematic_closed_loop_is_exact_consensus(law_extended):
         R = np.array(rotation(eta[i][3:]))
         e1_dot.append(R @ alpha[:3] - ref[3:6])  # eta1_dot = R nu1 with nu = alpha
     np.testing.assert_allclose(np.array(e1_dot), -k_e1 * e1 - g.laplacian @ e1, rtol=1e-13, atol=1e-12)
+
+
+# ----- an independent transcription of A (SPEC section 6) in NumPy ----------
+# The vehicle terms are Fossen's (tests/test_vehicle.py), not the model's
+# momentum formula; alpha_dot is the complex-step derivative of a NumPy alpha
+# along z_dot = (J nu, consensus_rate, ref', att'), not CasADi's jtimes.
+
+from test_vehicle import fossen_C_A, fossen_C_RB, fossen_g, fossen_M_RB  # noqa: E402
+
+
+def np_R(eta2):
+    """Rz(psi) Ry(theta) Rx(phi), body to earth (SPEC section 1); complex-safe."""
+    phi, theta, psi = eta2
+    c, s = np.cos, np.sin
+    Rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
+    Ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
+    Rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
+    return Rz @ Ry @ Rx
+
+
+def np_T(eta2):
+    """Eq. (2): nu2 = T eta2_dot; complex-safe."""
+    phi, theta = eta2[0], eta2[1]
+    c, s = np.cos, np.sin
+    return np.array([[1, 0, -s(theta)], [0, c(phi), c(theta) * s(phi)], [0, -s(phi), c(theta) * c(phi)]])
+
+
+def np_alpha(eta, c, ref, att, d, k1, k2):
+    R, T = np_R(eta[3:]), np_T(eta[3:])
+    e1, e2 = eta[:3] - ref[:3] - d, eta[3:] - att[:3]
+    return np.r_[R.T @ (-k1 * e1 - c + ref[3:6]), T @ (-k2 * e2 + att[3:6])], e1, e2
+
+
+def transcribed_terms(veh, eta, nu, c, c_rate, ref, att, d, gains):
+    """The seven terms of A = M alpha_dot + C nu + D nu + g - Xi - k_ev e_v
+    - tau_min tanh(e_v / epsilon), each on its own."""
+    k1, k2, kev, eps, _, tau_min = gains
+    R, T = np_R(eta[3:]), np_T(eta[3:])
+    alpha, e1, e2 = np_alpha(eta, c, ref, att, d, k1, k2)
+    e_v = nu - alpha
+    eta_dot = np.r_[R @ nu[:3], np.linalg.solve(T, nu[3:])]
+    h = 1e-40  # complex step: exact to rounding, no subtraction
+    alpha_dot = np_alpha(eta + 1j * h * eta_dot, c + 1j * h * c_rate,
+                         np.r_[ref[:6] + 1j * h * ref[3:9], ref[6:]],
+                         np.r_[att[:6] + 1j * h * att[3:9], att[6:]], d, k1, k2)[0].imag / h
+    m, r_g, I_g = veh.mass, np.array(veh.r_g), np.diag(veh.inertia)
+    M_A = np.diag(veh.added_mass)
+    M = fossen_M_RB(m, r_g, I_g) + M_A
+    C = fossen_C_RB(m, r_g, I_g, nu) + fossen_C_A(M_A, nu)
+    D = np.diag(veh.linear_damping) + np.diag(np.array(veh.quadratic_damping) * np.abs(nu))
+    Xi = np.r_[R.T @ c, np.linalg.inv(T).T @ e2]                     # (40)
+    terms = {"M alpha_dot": M @ alpha_dot, "C nu": C @ nu, "D nu": D @ nu,
+             "g": fossen_g(veh.weight, veh.buoyancy, veh.r_g, veh.r_b, eta), "-Xi": -Xi,
+             "-k_ev e_v": -kev * e_v, "-tau_min tanh": -tau_min * np.tanh(e_v / eps)}
+    return terms, {"alpha": alpha, "alpha_dot": alpha_dot, "e_v": e_v, "e1": e1, "e2": e2}
+
+
+TERMS = ["M alpha_dot", "C nu", "D nu", "g", "-Xi", "-k_ev e_v", "-tau_min tanh"]
+N_LAW = 300
+
+
+@pytest.fixture(scope="module")
+def law_vs_transcription(law_extended, remus):
+    rng = np.random.default_rng(77)
+    args = random_controller_inputs(rng, N_LAW)
+    names = law_extended.name_out()
+    out = dict(zip(names, (np.array(o) for o in law_extended.map(N_LAW)(*args))))
+    rows = [transcribed_terms(remus, *(a[:, k] for a in args)) for k in range(N_LAW)]
+    terms = {t: np.array([r[0][t] for r in rows]).T for t in TERMS}
+    parts = {p: np.array([r[1][p] for r in rows]).T for p in rows[0][1]}
+    # rounding of the sum is relative to its largest terms, not to A (which may cancel)
+    scale = sum(np.abs(v) for v in terms.values()) + 1e-300
+    return args, out, terms, parts, scale
+
+
+@pytest.mark.parametrize("name", ["alpha", "alpha_dot", "e_v", "e1", "e2"])
+def test_law_internals_match_the_transcription(law_vs_transcription, name):
+    _, out, _, parts, _ = law_vs_transcription
+    ref = parts[name]
+    np.testing.assert_allclose(out[name], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+
+
+def test_A_matches_the_transcription(law_vs_transcription):
+    _, out, terms, _, scale = law_vs_transcription
+    A = sum(terms.values())
+    err = np.abs(out["A"] - A) / scale
+    assert err.max() <= 1e-10, err.max()
+
+
+@pytest.mark.parametrize("term", TERMS)
+def test_each_term_of_A_is_visible_to_the_comparison(law_vs_transcription, term):
+    """The comparison above would fail with this term dropped (or its sign
+    flipped) on most samples: no term is too small on these inputs to be seen."""
+    _, out, terms, _, scale = law_vs_transcription
+    without = sum(v for k, v in terms.items() if k != term)
+    seen = np.any(np.abs(out["A"] - without) / scale > 1e-8, axis=0)
+    assert seen.mean() > 0.5, seen.mean()
+
+
+def test_tau_solves_eq49_with_the_transcribed_A(law_vs_transcription):
+    args, out, terms, _, scale = law_vs_transcription
+    A, e_v, tau = sum(terms.values()), out["e_v"], out["tau"]
+    eps, delta = args[7][3], args[7][4]
+    lhs = tau * (1 + delta * np.tanh(e_v * tau / eps))
+    err = np.abs(lhs - A) / scale
+    assert err.max() <= 1e-10, err.max()

@@ -93,13 +93,18 @@ def test_channel_counters_closed_form():
     assert act["unquantized_changes_per_s"] == [[15 / 8]]
 
 
-def test_run_reports_the_load(tmp_path):
+@pytest.fixture(scope="module")
+def paper_run():
+    sc = load_scenario("paper")
+    return sc, app.simulate(sc, duration=0.2).summary
+
+
+def test_run_reports_the_load(paper_run):
     """A real run's summary: the links are those of the graph, the float64
     baseline is 64 x 3 x the control rate, the send-on-change rate is below
     the periodic one, and the unquantized command changes every period
     after the first."""
-    sc = load_scenario("paper")
-    s = app.simulate(sc, duration=0.2).summary
+    sc, s = paper_run
     comm, act = s.communication, s.actuation
     assert comm["links"] == sum(len(sc.graph.neighbors(i)) for i in range(sc.n)) == len(comm["per_link"])
     assert comm["float64_bits_per_s"] == 64 * 3 / sc.simulation.dt
@@ -123,3 +128,58 @@ def test_a_fleet_of_one_has_no_links():
     assert s.communication["periodic_bits_per_s"] is None
     assert "no links" in load.describe(s.communication, s.actuation)[0]
     assert s.v3_jumps["jumps"] == 0 and s.v3_jumps["jump_change"] == 0  # no consensus, nothing jumps
+
+
+# ----- rates against 3 b N / T, computed here -------------------------------
+
+def _bits(levels):
+    """Sign, zero and level index over levels lo..hi: ceil(log2(2 (hi - lo + 1) + 1))."""
+    if levels is None:
+        return 0
+    lo, hi = levels
+    return math.ceil(math.log2(2 * (hi - lo + 1) + 1))
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.25, 2.0])
+def test_send_on_change_rate_is_per_second(dt):
+    """On a signal whose messages are counted here (changes of the quantized
+    3-vector from the agreed start 0): 3 b N / T bit/s with T = steps dt,
+    the periodic rate 3 b / dt."""
+    levels = log_levels(SIGMA, U0, 1e3)
+    seq = [2, 2, 3, 5, 5, 5, 4, 0, 3, 3]  # level indices (0: zero), each at its level's value
+    signal = np.array([[levels[j - 1] if j else 0.0, -levels[2], 0.0] for j in seq])
+    n_msgs = sum(1 for a, b in zip([None] + seq, seq) if a != b)  # the first row differs from the start 0
+    count, smallest, largest = _run_links(signal)[1:]
+    comm = load.communication([(0, 1, 1.0)], [count], [smallest], [largest], steps=len(seq), dt=dt,
+                              sigma=SIGMA, u0=U0)
+    link = comm["per_link"][0]
+    b = _bits([2, 5])
+    assert link["levels"] == [2, 5] and link["messages_on_change"] == n_msgs == 6
+    assert link["on_change_bits_per_s"] == pytest.approx(3 * b * n_msgs / (len(seq) * dt), rel=1e-15)
+    assert link["periodic_bits_per_s"] == pytest.approx(3 * b / dt, rel=1e-15)
+    assert comm["on_change_bits_per_s"]["mean"] == pytest.approx(3 * b * n_msgs / (len(seq) * dt), rel=1e-15)
+
+
+def test_run_rates_are_3bN_over_T(paper_run):
+    """Every link of a real run: its on-change rate from its own counts,
+    3 b N / T with T = steps dt (bit/s, not per step), b from its levels."""
+    sc, s = paper_run
+    T = s.steps * sc.simulation.dt
+    comm = s.communication
+    assert comm["control_rate_hz"] == pytest.approx(1 / sc.simulation.dt)
+    rates = []
+    for link in comm["per_link"]:
+        b = _bits(link["levels"])
+        assert link["bits_per_message"] == 3 * b
+        assert link["periodic_bits_per_s"] == pytest.approx(3 * b / sc.simulation.dt, rel=1e-15)
+        assert link["on_change_bits_per_s"] == pytest.approx(3 * b * link["messages_on_change"] / T, rel=1e-15)
+        rates.append(3 * b * link["messages_on_change"] / T)
+    assert any(r > 0 for r in rates)  # some link did send
+    assert comm["on_change_bits_per_s"]["mean"] == pytest.approx(np.mean(rates), rel=1e-15)
+    assert comm["on_change_bits_per_s"]["max"] == pytest.approx(np.max(rates), rel=1e-15)
+
+
+def test_run_actuation_rates_are_per_second(paper_run):
+    sc, s = paper_run
+    T = s.steps * sc.simulation.dt
+    np.testing.assert_allclose(s.actuation["unquantized_changes_per_s"], (s.steps - 1) / T, rtol=1e-14)

@@ -236,3 +236,162 @@ def test_hysteresis_update_with_its_parameters_as_inputs_is_bit_for_bit_the_cons
     q_fixed, q_given = (np.array(f.mapaccum(x.size)(0.0, x[None, :])).ravel() for f in (fixed, given))
     assert np.array_equal(q_fixed, q_given)
     assert np.count_nonzero(np.diff(q_fixed)) > 100  # the walk does leave bands
+
+
+# ----- every band edge, from both sides, against SPEC section 4 ---------------
+# The oracle is SPEC section 4 written out here in floating point. Band edges
+# are evaluated as the SPEC writes them, v/(1 -+ s), from the levels the
+# quantizer actually outputs (the log quantizer's u0 rho1^-n comes out of an
+# exp, a few ulps from u0 rho1^-n by repeated division; each realised level is
+# first checked against the SPEC's value). Where two edges that coincide in
+# exact arithmetic (u_j/(1-sigma) = u_{j+1}/(1+sigma)) differ in floating
+# point, a point between them may take either neighbour: a rounding artefact,
+# never a verdict (SPEC section 9). Everywhere else the answer is exact.
+
+import casadi as ca  # noqa: E402
+
+from auvsym.quantizers import (LOG_CONSTANTS, hysteresis_constants, hysteresis_hold,  # noqa: E402
+                               hysteresis_step, hysteresis_update, log_constants, log_quantize)
+
+EDGE_LOG_PARAMS = LOG_PARAMS + [(0.1, 1.0)]
+EDGE_HYST_PARAMS = HYST_PARAMS + [(0.8, 1.0), (0.3, 0.5)]
+LOG_FORMS = ["params-as-inputs", "constant-folded", "constants-as-inputs"]
+HYST_FORMS = ["params-as-inputs", "constant-folded", "lazy-update"]
+up, down = (lambda x: np.nextafter(x, np.inf)), (lambda x: np.nextafter(x, 0))
+
+
+def log_form(form, sigma, u0):
+    """The log quantizer as f(u array) -> Q array, in one of its forms."""
+    u = ca.SX.sym("u")
+    if form == "params-as-inputs":
+        return lambda x: numeric_log_quantize(x, sigma, u0)
+    if form == "constant-folded":
+        f = ca.Function("Q", [u], [log_quantize(u, sigma, u0)])
+        return lambda x: np.array(f.map(x.size)(x[None, :])).ravel()
+    s, z, c = ca.SX.sym("sigma"), ca.SX.sym("u0"), ca.SX.sym("c", len(LOG_CONSTANTS))
+    f = ca.Function("Q", [u, s, z, c], [log_quantize(u, s, z, ca.vertsplit(c))])
+    constants = [float(v) for v in log_constants(sigma, u0)]
+    return lambda x: np.array(f.map(x.size)(x[None, :], sigma, u0, constants)).ravel()
+
+
+def spec_log_levels(sigma, u0, k):
+    """u_j = u0 rho1^(1-j), j = 1..k, SPEC section 4."""
+    rho1 = (1 - sigma) / (1 + sigma)
+    return np.array([u0 * rho1 ** (1 - j) for j in range(1, k + 1)])
+
+
+def log_edge_cases(Q, sigma, u0, k=10):
+    """(points, allowed outputs) at the dead-zone edge and every upper band
+    edge of levels 1..k-1, exactly and one ulp either side."""
+    spec = spec_log_levels(sigma, u0, k)
+    v = Q(spec)  # u_j lies inside its own band
+    np.testing.assert_allclose(v, spec, rtol=1e-13)
+    dead = u0 / (1 + sigma)
+    # |u| < u0/(1+sigma) is the dead zone; the edge itself takes u0 (the paper's <=)
+    cases = [(down(dead), {0.0}), (dead, {v[0]}), (up(dead), {v[0]})]
+    for j in range(k - 1):
+        e1, e2 = v[j] / (1 - sigma), v[j + 1] / (1 + sigma)  # equal in exact arithmetic
+        lo, hi = min(e1, e2), max(e1, e2)
+        for x in (down(e1), e1, up(e1)):
+            allowed = {v[j]} if x < lo else {v[j + 1]} if x > hi else {v[j], v[j + 1]}
+            if x == e1 and e1 <= e2:
+                allowed = {v[j]}  # u_j/(1+sigma) < |u| <= u_j/(1-sigma): the upper edge is in band j
+            cases.append((x, allowed))
+    return cases
+
+
+@pytest.mark.parametrize("form", LOG_FORMS)
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+@pytest.mark.parametrize("sigma,u0", EDGE_LOG_PARAMS)
+def test_log_quantizer_every_band_edge_both_sides(sigma, u0, sign, form):
+    Q = log_form(form, sigma, u0)
+    cases = log_edge_cases(Q, sigma, u0)
+    x = sign * np.array([c[0] for c in cases])
+    out = Q(x)
+    wrong = [(float(xi), float(o), sorted(sign * a for a in allowed))
+             for xi, o, (_, allowed) in zip(x, out, cases)
+             if not any(np.isclose(o, sign * a, rtol=1e-13, atol=0) for a in allowed)]
+    assert not wrong, wrong
+    # the exact upper edge is met with the two float edges in order on some bands,
+    # so ">" against ">=" is decided there
+    assert sum(1 for x0, allowed in cases[3:] if len(allowed) == 1) >= 10
+
+
+def hyst_form(form, delta, u_min):
+    """One step of the hysteresis quantizer as f(u array, q_prev array) -> q array."""
+    u, q = ca.SX.sym("u"), ca.SX.sym("q")
+    if form == "params-as-inputs":
+        d, m = ca.SX.sym("delta"), ca.SX.sym("u_min")
+        f = ca.Function("h", [u, q, d, m], [hysteresis_step(u, q, d, m)])
+        return lambda x, qp: np.array(f.map(x.size)(x[None, :], qp[None, :], delta, u_min)).ravel()
+    if form == "constant-folded":
+        f = ca.Function("h", [u, q], [hysteresis_step(u, q, delta, u_min)])
+        return lambda x, qp: np.array(f.map(x.size)(x[None, :], qp[None, :])).ravel()
+    leaving, leaving_up, a, w = hysteresis_hold(u, q, delta, u_min)
+    hold = ca.Function("hold", [u, q], [leaving, leaving_up, a, w, ca.sign(u)])
+    U, P = ca.MX.sym("u"), ca.MX.sym("q")
+    lv, lu, am, wm, sg = hold(U, P)
+    band = [float(c) for c in hysteresis_constants(delta)]
+    f = ca.Function("h", [U, P], [sg * hysteresis_update()(lv, am, lu, wm, delta, u_min, band)])
+    return lambda x, qp: np.array(f.map(x.size)(x[None, :], qp[None, :])).ravel()
+
+
+def spec_hyst_levels(delta, u_min, k):
+    """The positive outputs in order: u_1, u_1(1+delta), u_2, ..., u_i = u_min rho2^(1-i)."""
+    rho2 = (1 - delta) / (1 + delta)
+    out = []
+    for i in range(1, k // 2 + 2):
+        out += [u_min * rho2 ** (1 - i), u_min * rho2 ** (1 - i) * (1 + delta)]
+    return np.array(out[:k])
+
+
+def realised_hyst_levels(H, delta, u_min, k):
+    """Each level as the quantizer outputs it: reached from 0 by an input in the
+    part of its band above the band of the level below (where it is the
+    lowest level whose band contains |u|)."""
+    spec = spec_hyst_levels(delta, u_min, k)
+    tops = spec / (1 - delta)
+    bottoms = np.r_[u_min, tops[:-1]]
+    v = H(np.sqrt(bottoms * tops), np.zeros(k))
+    np.testing.assert_allclose(v, spec, rtol=1e-13)
+    return v
+
+
+def hyst_edge_cases(v, delta, u_min):
+    """(u, q_prev, expected) with the state q_prev = 0 or a level v_k, at each
+    edge of the state's band, exactly and one ulp either side. Holding returns
+    the state itself (compared exactly); leaving gives the lowest level whose
+    band contains |u| upward, the highest downward (compared to 1e-13)."""
+    cases = [(down(u_min), 0.0, 0.0), (u_min, 0.0, v[0]), (up(u_min), 0.0, v[0])]  # 0 owns [0, u_min)
+    for k, w in enumerate(v[:-1]):
+        top, bottom = w / (1 - delta), w / (1 + delta)  # the band (w/(1+delta), w/(1-delta)]
+        below = v[k - 1] if k > 0 else 0.0                # the highest level whose band holds bottom
+        cases += [(down(top), w, w), (top, w, w), (up(top), w, v[k + 1]),
+                  (down(bottom), w, below), (bottom, w, below), (up(bottom), w, w)]
+    return cases
+
+
+@pytest.mark.parametrize("form", HYST_FORMS)
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+@pytest.mark.parametrize("delta,u_min", EDGE_HYST_PARAMS)
+def test_hysteresis_every_band_edge_both_sides(delta, u_min, sign, form):
+    H = hyst_form(form, delta, u_min)
+    v = realised_hyst_levels(H, delta, u_min, 9)
+    cases = hyst_edge_cases(v, delta, u_min)
+    x, qp, expected = (sign * np.array(c) for c in zip(*cases))
+    out = H(x, qp)
+    holds = expected == qp
+    ok = np.where(holds, out == qp, np.isclose(out, expected, rtol=1e-13, atol=0) & (out != qp))
+    wrong = [(float(a), float(b), float(c), float(o)) for a, b, c, o, good in zip(x, qp, expected, out, ok) if not good]
+    assert not wrong, wrong  # (u, q_prev, expected, got)
+
+
+@pytest.mark.parametrize("delta,u_min", EDGE_HYST_PARAMS[:3])
+def test_hysteresis_sign_change_from_every_level_passes_through_zero(delta, u_min):
+    # q_prev = +v, u = -a: the output is what 0 would give for -a (SPEC: a sign
+    # change passes through 0), here for |u| just below and at u_min
+    H = hyst_form("constant-folded", delta, u_min)
+    v = realised_hyst_levels(H, delta, u_min, 6)
+    x = -np.array([down(u_min), u_min] * v.size)
+    out = H(x, np.repeat(v, 2))
+    np.testing.assert_array_equal(out, np.tile([0.0, -v[0]], v.size))

@@ -121,3 +121,69 @@ def test_on_the_coarse_dead_zone_eq54_fails_and_the_repaired_one_holds():
     assert led["eq54-repaired"].verdict == "holds"
     assert led["eq54-repaired"].falsification["runs"] > 0
     assert led["eq54-repaired"].falsification["best_margin"] > 0
+
+
+# ----- the constants against the closed forms of docs/theorem1-repaired.md ----
+
+W_1_OVER_E = 0.2785  # SPEC section 8: W(1/e) = 0.27846... rounded up
+
+
+def _closed_forms(sc, theta):
+    """(R3), (R4), (R7), (R8) and the paper's (29), (51), (55), computed here
+    from the scenario's numbers and the weights theta alone."""
+    L = np.zeros((sc.n, sc.n))
+    for (i, j), a in zip(sc.graph.edges, sc.graph.weights):
+        d = np.zeros(sc.n)
+        d[i], d[j] = 1.0, -1.0
+        L += a * np.outer(d, d)
+    ev = np.linalg.eigvalsh(L)
+    lam2, lmax = ev[1], ev[-1]
+    g = sc.gains
+    sigma, u0 = sc.measurement.sigma, sc.measurement.u0
+    l = -(g.k_e1 + lam2) + sigma * lmax                                       # (29)
+    m_bar = max(np.linalg.eigvalsh(a.model.M)[-1] for a in sc.agents)
+    beta = min(2 * abs(l), 2 * g.k_e2, 2 * g.k_ev / m_bar)                     # (55)
+    eps, delta, tau_min = g.epsilon, sc.input.delta, sc.input.u_min
+    kappa = W_1_OVER_E * eps * 6 * sc.n * tau_min + 6 * W_1_OVER_E * delta * eps * sc.n   # (51)
+    omega = (1 - sigma) * u0 / (1 + sigma)                                      # (R3)
+    omega_bar = np.sqrt(3) * omega * np.sqrt(sum(sc.graph.weights))             # (R4)
+    t1, t2, t3 = theta
+    l_p = l + (t1 + t2) / 2                                                     # (R7)
+    k_ev_p = g.k_ev - lmax * sigma ** 2 / (2 * t2) - t3 / 2
+    kappa_p = kappa + lmax * omega_bar ** 2 * (lmax / (2 * t1) + 1 / (2 * t3))
+    beta_p = min(2 * abs(l_p), 2 * g.k_e2, 2 * k_ev_p / m_bar)                  # (R8)
+    return {"omega": omega, "omega_bar": omega_bar, "l": l_p, "k_ev": k_ev_p, "beta": beta_p, "kappa": kappa_p,
+            "paper_l": l, "paper_beta": beta, "paper_kappa": kappa}
+
+
+REPAIRED_CASES = {
+    "paper-admissible": {},
+    "coarse-dead-zone": COARSE,
+    "heavier-weights": {"quantizer.measurement.u0": 0.3, "gains.k_ev": 5.0},
+}
+
+
+@pytest.fixture(scope="module", params=sorted(REPAIRED_CASES))
+def repaired_case(request):
+    sc = load_scenario("paper-admissible").with_values(REPAIRED_CASES[request.param])
+    th = theorem1(sc)
+    assert th.repaired["premise"], th.repaired["reason"]
+    return sc, th, _closed_forms(sc, th.repaired["theta"])
+
+
+@pytest.mark.parametrize("key", ["omega", "omega_bar", "l", "k_ev", "beta", "kappa"])
+def test_repaired_constant_is_its_closed_form(repaired_case, key):
+    _, th, expected = repaired_case
+    assert th.repaired[key] == pytest.approx(expected[key], rel=1e-12, abs=0)
+
+
+@pytest.mark.parametrize("key", ["l", "beta", "kappa"])
+def test_paper_constant_is_its_closed_form(repaired_case, key):
+    _, th, expected = repaired_case
+    assert getattr(th, key) == pytest.approx(expected[f"paper_{key}"], rel=1e-12, abs=0)
+
+
+def test_repaired_weights_are_admissible(repaired_case):
+    _, th, expected = repaired_case
+    assert all(t > 0 for t in th.repaired["theta"])
+    assert expected["l"] < 0 and expected["k_ev"] > 0                          # the premise of (R8)
