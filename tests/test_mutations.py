@@ -33,8 +33,8 @@ THEOREM = ("tests/test_theorem_repaired.py", "closed_form or admissible")
 LOAD = ("tests/test_load.py", "not run")  # the synthetic signals: no simulation to compile
 CODEGEN = ("tests/test_codegen.py", "status")
 OBSERVERS = ("tests/test_observers.py", None)
-VERIFICATION = ("tests/test_verification.py", "P1_can_fail")
-REPORT = ("tests/test_report.py", None)
+VERIFICATION = ("tests/test_verification.py", "P1_holds_for_remus_and_fails")
+REPORT = ("tests/test_report.py", "well_formed or ledger_rows or description_is_text or every_image")
 
 #: (id, file, original text (occurs exactly once), replacement, what it gets wrong, catcher)
 SLIPS = [
@@ -94,11 +94,10 @@ SLIPS = [
      ")) {", "the C API's tau_min guard removed", CODEGEN),
     ("observer-consensus-sign", "auvsym/observers.py", "dp -= kp[m] * a * ca.sign(p[i] - p[j])",
      "dp += kp[m] * a * ca.sign(p[i] - p[j])", "observer consensus term of (19) with the wrong sign", OBSERVERS),
-]
-
-# These depend on the strict HTML tests being written for tests/test_report.py
-# (parsing the report); until they land they may survive.
-REPORT_SLIPS = [
+    ("observer-mapped-sign", "auvsym/observers.py", "[-(kp * a * ca.sign(pi - pj))", "[(kp * a * ca.sign(pi - pj))",
+     "the mapped observer's consensus term of (19) with the wrong sign", OBSERVERS),
+    ("observer-rate-dropped", "auvsym/observers.py", "dkv.append(self.gain * ca.norm_1(v[i] - v[j]))",
+     "dkv.append(ca.norm_1(v[i] - v[j]))", "the adaptation rate nu dropped from (22) on the edges", OBSERVERS),
     ("report-table-unclosed", "reports/html.py", 'out.append("</table>")', 'out.append("")',
      "tables left unclosed", REPORT),
     ("report-no-escape", "reports/html.py", "return html.escape(str(text))", "return str(text)",
@@ -152,7 +151,7 @@ def _run(root, catcher, tmp_path):
     return subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=600)
 
 
-CATCHERS = sorted({s[-1] for s in SLIPS + REPORT_SLIPS}, key=str)
+CATCHERS = sorted({s[-1] for s in SLIPS}, key=str)
 
 
 @pytest.mark.parametrize("catcher", CATCHERS, ids=[c[0].split("/")[-1] for c in CATCHERS])
@@ -161,7 +160,8 @@ def test_unmutated_tree_passes(pristine, tmp_path, catcher):
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
 
 
-def _expect_caught(pristine, tmp_path, slip):
+@pytest.mark.parametrize("slip", SLIPS, ids=[s[0] for s in SLIPS])
+def test_slip_is_caught(pristine, tmp_path, slip):
     res = _run(_tree(pristine, tmp_path, slip), slip[-1], tmp_path)
     # 1: tests failed. 2-5 would be an interrupted run, a usage error (or imports outside the copy: 3)
     # or no tests collected
@@ -169,17 +169,6 @@ def _expect_caught(pristine, tmp_path, slip):
                                  + res.stdout[-2000:] + res.stderr[-2000:])
 
 
-@pytest.mark.parametrize("slip", SLIPS, ids=[s[0] for s in SLIPS])
-def test_slip_is_caught(pristine, tmp_path, slip):
-    _expect_caught(pristine, tmp_path, slip)
-
-
-@pytest.mark.xfail(strict=False, reason="needs the strict report tests")
-@pytest.mark.parametrize("slip", REPORT_SLIPS, ids=[s[0] for s in REPORT_SLIPS])
-def test_report_slip_is_caught(pristine, tmp_path, slip):
-    _expect_caught(pristine, tmp_path, slip)
-
-
 def test_the_table_is_large_enough():
-    assert len(SLIPS) + len(REPORT_SLIPS) >= 20
-    assert len({s[0] for s in SLIPS + REPORT_SLIPS}) == len(SLIPS) + len(REPORT_SLIPS)
+    assert len(SLIPS) >= 20
+    assert len({s[0] for s in SLIPS}) == len(SLIPS)

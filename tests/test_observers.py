@@ -2,6 +2,7 @@
 
 import casadi as ca
 import numpy as np
+import pytest
 
 from auvsym.graph import Graph
 from auvsym.observers import ObserverNetwork
@@ -53,3 +54,51 @@ def test_state_layout():
     assert net.state_size == 24 + 8
     f = net.function
     assert f.name_in() == ["x", "ref"] and f.size_out(1) == (9, 3)
+
+
+def numpy_observers(graph, pinned, gain, x, ref):
+    """Eqs. (19)-(22) written out in NumPy (SPEC section 7), with the state laid
+    out agent after agent as ``[p_i, v_i, k_ij^p (per neighbour), k_ij^v, k_i^p, k_i^v]``:
+    ``(x_dot, estimates (9, n))``, an estimate being ``[p_i, v_i, v_i']``."""
+    offsets, o = [], 0
+    for i in range(graph.n):
+        offsets.append(o)
+        o += 6 + 2 * len(graph.neighbors(i)) + 2
+    out, est = [], []
+    for i, o in enumerate(offsets):
+        nbrs = graph.neighbors(i)
+        deg = len(nbrs)
+        p, v = x[o:o + 3], x[o + 3:o + 6]
+        kp, kv = x[o + 6:o + 6 + deg], x[o + 6 + deg:o + 6 + 2 * deg]
+        kp_i, kv_i = x[o + 6 + 2 * deg], x[o + 7 + 2 * deg]
+        b = 1.0 if pinned[i] else 0.0
+        dp = -kp_i * b * np.sign(p - ref[0:3])
+        dv = -kv_i * b * np.sign(v - ref[3:6])
+        dkp, dkv = [], []
+        for m, (j, a) in enumerate(nbrs):
+            pj, vj = x[offsets[j]:offsets[j] + 3], x[offsets[j] + 3:offsets[j] + 6]
+            dp = dp - kp[m] * a * np.sign(p - pj)
+            dv = dv - kv[m] * a * np.sign(v - vj)
+            dkp.append(gain * np.abs(p - pj).sum())
+            dkv.append(gain * np.abs(v - vj).sum())
+        out += [dp, dv, dkp, dkv, [b * gain * np.abs(p - ref[0:3]).sum()], [b * gain * np.abs(v - ref[3:6]).sum()]]
+        est.append(np.concatenate([p, v, dv]))
+    return np.concatenate([np.ravel(part) for part in out]), np.array(est).T
+
+
+@pytest.mark.parametrize("form", ["rhs", "mapped_rhs"])
+def test_both_forms_of_the_observers_equal_eqs_19_to_22_written_out(form):
+    g = Graph.from_edges(4, [(0, 1), (1, 2), (0, 3), (2, 3)], [0.7, 1.3, 2.0, 0.4])
+    pinned, gain = (True, False, True, False), 0.37  # a gain nu != 1 and weights a_ij != 1 are seen
+    net = ObserverNetwork(g, pinned, gain)
+    if form == "rhs":
+        f = net.function
+    else:
+        xm, rm = ca.MX.sym("x", net.state_size), ca.MX.sym("ref", 9)
+        f = ca.Function("mapped", [xm, rm], list(net.mapped_rhs(xm, rm)))
+    rng = np.random.default_rng(3)
+    xv, rv = rng.normal(size=net.state_size) * 2, rng.normal(size=9)
+    x_dot, est = (np.array(a) for a in f(xv, rv))
+    expected, expected_est = numpy_observers(g, pinned, gain, xv, rv)
+    np.testing.assert_allclose(x_dot.ravel(), expected, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(est, expected_est, rtol=1e-13, atol=1e-13)

@@ -821,20 +821,3 @@ def test_log_sector_still_catches_a_quantizer_off_by_one_part_in_a_billion(sigma
     off = lambda u: log_quantize(u, m.sigma, m.u0) * (1 + 1e-9)  # noqa: E731
     r = quantizer_claims.check_log_sector(sc, np.random.default_rng(0), 10_000, quantize=off)
     assert not r.holds and r.violations > 0
-
-
-@pytest.mark.parametrize("added_mass, asymmetric", [((-40.0, 0.1, 0.1, 0.01, 0.1, 0.1), False),
-                                                    ((0.8, 29.4, 29.4, 0.03, 3.4, 3.4), True)])
-def test_P1_can_fail(remus, added_mass, asymmetric):
-    """P1 fails for a vehicle whose M is indefinite, or not symmetric."""
-    import types
-    from auvsym.verification.properties import check_P1
-    bad = dataclasses.replace(remus, added_mass=added_mass)
-    if asymmetric:  # M_RB with a coupling entry off its mirror
-        M_RB = bad.M_RB.copy()
-        M_RB[0, 4] += 1.0
-        bad.__dict__["M_RB"] = M_RB
-        bad.__dict__.pop("M", None)
-    res = check_P1(types.SimpleNamespace(vehicles={"v": (bad, None)}))
-    assert res.holds is False and res.violations == 1 and res.counterexample
-    assert check_P1(types.SimpleNamespace(vehicles={"v": (remus, None)})).holds is True
