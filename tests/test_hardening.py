@@ -434,6 +434,15 @@ def test_divergence_names_the_agent_from_1_and_the_limit(tmp_path, capsys):
     assert "divergence limit" in m.group(2) or "no longer a finite number" in m.group(2)
 
 
+def _found(directory, pattern):
+    """Whether a file matching `pattern` is below `directory` (the run removes
+    its directories as we look: one that vanishes mid-walk is no match)."""
+    try:
+        return bool(list(directory.rglob(pattern)))
+    except FileNotFoundError:
+        return False
+
+
 @needs_cc
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_during_the_jit_compile_cleans_up(tmp_path, sig, code):
@@ -448,7 +457,7 @@ def test_signal_during_the_jit_compile_cleans_up(tmp_path, sig, code):
                          env=dict(os.environ, TMPDIR=str(tmp), AUVSYM_CACHE=str(tmp_path / "cache")),
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 60
-    while not list(tmp.rglob("fleet_chunk_*.c")):  # the chunk's C is written: gcc (about 1.3 s) starts now
+    while not _found(tmp, "fleet_chunk_*.c"):  # the chunk's C is written: gcc (about 1.3 s) starts now
         assert time.time() < deadline and p.poll() is None
         time.sleep(0.01)
     time.sleep(0.2)
