@@ -35,10 +35,11 @@ class FileValueError(AuvsymError):
     """
 
     def __init__(self, source, key, value, reason):
-        from .validation import printable, short_repr
+        from .validation import short_repr, short_text
         self.source, self.key, self.value, self.reason = source, key, value, reason
-        # the file's path and a key read from it (an unknown key) are file text: escaped for a terminal
-        super().__init__(f"{printable(source)}: {printable(key)} = {short_repr(value)}: {reason}")
+        # the file's path and a key read from it (an unknown key) are file text: escaped for a
+        # terminal and cut, like the value
+        super().__init__(f"{short_text(source)}: {short_text(key)} = {short_repr(value)}: {reason}")
 
 
 class ScenarioError(FileValueError):

@@ -42,6 +42,7 @@ INPUT_MAX_BYTES = 4 * 1024 * 1024
 LOCK_NAME = ".auvsym.lock"
 _CLOEXEC = getattr(os, "O_CLOEXEC", 0)
 _HELD, _HELD_LOCK = {}, threading.Lock()  # directory -> [lock fd, times this process holds it]
+_HELD_BY_PATH = {}  # absolute path of a held directory -> its (st_dev, st_ino) when locked
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -101,6 +102,8 @@ def read_input(path, src, error_cls):
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise fail(f"invalid TOML: {exc}") from None
+    except ValueError as exc:  # an integer of more digits than Python converts (4300)
+        raise fail(f"invalid TOML value: {exc}") from None
     except RecursionError:
         raise fail("invalid TOML: nested too deeply") from None
 
@@ -139,6 +142,7 @@ def atomic_write(path, content):
         the temporary file is removed and `path` is left as it was.
     """
     path = Path(path)
+    _check_held(path.parent)
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as exc:
@@ -151,7 +155,13 @@ def atomic_write(path, content):
                 f.write(content.encode() if isinstance(content, str) else content)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
+            os.fchmod(f.fileno(), 0o644)  # on the open file: a name swapped for a link changes nothing
+            written = os.fstat(f.fileno())
+        now = os.lstat(tmp)  # still the file written, not a link or another file put in its place?
+        if (now.st_dev, now.st_ino) != (written.st_dev, written.st_ino):
+            raise AuvsymRuntimeError(f"cannot write {path}: its temporary was replaced by another file or a link "
+                                     f"while it was written (another process writes in this directory)")
+        _check_held(path.parent)
         os.replace(tmp, path)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -160,6 +170,26 @@ def atomic_write(path, content):
             raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
     return path
+
+
+def _check_held(directory):
+    """Raise `AuvsymRuntimeError` if `directory` is an output directory this
+    process holds (`output_dir`) and is no longer the directory it locked
+    (renamed away and replaced, by a link or another directory)."""
+    with _HELD_LOCK:
+        held = _HELD_BY_PATH.get(os.path.abspath(directory))
+    if held is not None:
+        _check_held_identity(directory, held)
+
+
+def _check_held_identity(directory, held):
+    try:
+        info = os.lstat(directory)
+    except OSError:
+        info = None
+    if info is None or (info.st_dev, info.st_ino) != held:
+        raise AuvsymRuntimeError(f"output directory {short_repr(str(directory))}: was replaced during the run "
+                                 f"(not the directory auvsym locked); nothing more is written there")
 
 
 def sha256_file(path):
@@ -244,9 +274,10 @@ def output_dir(path, option="output directory"):
         if held is not None:
             held[1] += 1
     if held is None:
-        fd = _lock(path, option)
+        fd, identity = _lock(path, option)
         with _HELD_LOCK:
-            _HELD[key] = [fd, 1]
+            _HELD[key] = [fd, 1, os.path.abspath(path)]
+            _HELD_BY_PATH[os.path.abspath(path)] = identity
     try:
         yield path
     finally:
@@ -255,23 +286,32 @@ def output_dir(path, option="output directory"):
             entry[1] -= 1
             if entry[1] == 0:
                 del _HELD[key]
+                _HELD_BY_PATH.pop(entry[2], None)
                 os.close(entry[0])  # releases the lock
 
 
 def _lock(path, option):
-    """Open ``path/LOCK_NAME`` and take its exclusive lock; the open fd.
+    """Open ``path/LOCK_NAME`` and take its exclusive lock: ``(the open fd,
+    the directory's (st_dev, st_ino))``.
 
     The lock file is opened without following a link (``O_NOFOLLOW``) and
     must be a regular file with one name: a planted symbolic or hard link is
     refused, never truncated or written through."""
-    lock = path / LOCK_NAME
+    try:  # the directory itself first, without following a link: the lock is made in it, by its fd
+        dirfd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | _CLOEXEC)
+    except OSError as exc:
+        raise OutputError(f"{option} {str(path)!r}: cannot be opened as a directory ({exc.strerror})") from None
     try:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | _CLOEXEC, 0o644)
+        here = os.fstat(dirfd)
+        fd = os.open(LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | _CLOEXEC, 0o644,
+                     dir_fd=dirfd)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
             raise OutputError(f"{option} {str(path)!r}: its lock file {LOCK_NAME} is a symbolic link, which "
                               f"auvsym never writes through; remove it") from None
         raise OutputError(f"{option} {str(path)!r}: cannot create the lock file ({exc.strerror})") from None
+    finally:
+        os.close(dirfd)
     info = os.fstat(fd)
     if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
         os.close(fd)
@@ -288,8 +328,14 @@ def _lock(path, option):
                           f"wait for it to finish or choose another output directory") from None
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    identity = (here.st_dev, here.st_ino)
     _remove_stale_temporaries(path)
-    return fd
+    try:
+        _check_held_identity(path, identity)
+    except AuvsymRuntimeError as exc:
+        os.close(fd)
+        raise OutputError(str(exc)) from None
+    return fd, identity
 
 
 #: What `atomic_write` and `_check_dir` name their temporaries.

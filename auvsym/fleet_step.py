@@ -74,15 +74,16 @@ PARAMS = (*GAINS, "sigma", "u0", *LOG_CONSTANTS, *HYSTERESIS_CONSTANTS)
 _BAND = len(PARAMS) - len(HYSTERESIS_CONSTANTS)
 
 
-def out_of_bounds(x, tau, e1_norm):
-    """1 where an agent's state left the `SANITY` bounds (a non-finite pose,
-    velocity or force, ``|e1| > SANITY["e1"]``, ``|nu| > SANITY["nu"]``, or
-    ``|pitch| >= PITCH_LIMIT``), else 0: the divergence test of
-    `auvsym.simulation`, evaluated inside the step at every step."""
+def out_of_bounds(x, u, e1_norm):
+    """1 where an agent's state left the `SANITY` bounds (a non-finite pose or
+    velocity, a non-finite controller output `u` = ``(tau, e_v)``,
+    ``|e1| > SANITY["e1"]``, ``|nu| > SANITY["nu"]``, or ``|pitch| >=
+    PITCH_LIMIT``), else 0: the divergence test of `auvsym.simulation`,
+    evaluated inside the step at every step."""
     # a NaN or an infinity anywhere makes the sum NaN or infinite, and then
     # |sum| <= DBL_MAX false: a comparison CasADi cannot fold (x - x == 0 it
     # folds to the constant 1, which would never flag a NaN)
-    total = ca.sum1(x) + ca.sum1(tau)
+    total = ca.sum1(x) + ca.sum1(u)
     finite = ca.fabs(total) <= _DBL_MAX
     return ca.logic_or(ca.logic_or(ca.logic_not(finite), e1_norm > SANITY["e1"]),
                        ca.logic_or(ca.norm_2(x[6:12]) > SANITY["nu"], ca.fabs(x[4]) >= PITCH_LIMIT))
@@ -185,8 +186,8 @@ class FleetStep:
         force_z, q_z, acc_next, scalars, e1_z, e2_z = actuate(xz, tz, ca.vertcat(*taus), ca.vertcat(*evs),
                                                              z[S["q"]], w[0:6 * n], acc_z)
         states = self.loop.split(xz)
-        flags = [out_of_bounds(x_i, tau_i, ca.norm_2(e)) for x_i, tau_i, e in
-                 zip(per_agent(xz, 12, n), taus, per_agent(e1_z, 3, n))]
+        flags = [out_of_bounds(x_i, ca.vertcat(tau_i, ev_i), ca.norm_2(e)) for x_i, tau_i, ev_i, e in
+                 zip(per_agent(xz, 12, n), taus, evs, per_agent(e1_z, 3, n))]
         ledger, extra = self._ledgers(lambda name: z[S[name]], ca.reshape(xz, 12, n), ca.reshape(c_all, 3, n),
                                       ca.reshape(refs_all, 9, n), att_z, ca.reshape(force_z, 6, n),
                                       ca.reshape(ca.vertcat(*taus), 6, n), ca.reshape(q_z, 6, n),
@@ -590,7 +591,7 @@ class MappedFleetStep(FleetStep):
         e1 = ca.SX.sym("e1", 3)
         # |e1_i| as the ledger's `_agent_norms` forms it (the same expression, the same bits)
         e1_norm = ca.Function("agent_e1_norm", [e1], [ca.norm_2(e1)]).map(n, "serial")(E1)
-        flag = ca.mmax(self._sanity().map(n, "serial")(X, Tau, e1_norm))
+        flag = ca.mmax(self._sanity().map(n, "serial")(X, ca.vertcat(Tau, Ev), e1_norm))
         zd_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, k + 1, ca.vec(Peak), ca.vec(Sw),
                              _first_flag(zd[D["bad"]], k, flag), zd[D["params"]])
         u = {"k": k, "x": ca.vec(X), "q_prev": zd[D["q"]], "c": ca.vec(C),
@@ -685,9 +686,9 @@ class MappedFleetStep(FleetStep):
         return compile_functions([(dynamics, self.libraries), (ledger, ())], self._jit_dir())
 
     def _sanity(self):
-        """``sanity(x_i, tau_i, |e1_i|) -> 0 or 1`` (`out_of_bounds`)."""
-        x, tau, e1n = ca.SX.sym("x", 12), ca.SX.sym("tau", 6), ca.SX.sym("e1n")
-        return ca.Function("agent_sanity", [x, tau, e1n], [out_of_bounds(x, tau, e1n)])
+        """``sanity(x_i, (tau_i, e_v_i), |e1_i|) -> 0 or 1`` (`out_of_bounds`)."""
+        x, u, e1n = ca.SX.sym("x", 12), ca.SX.sym("u", 12), ca.SX.sym("e1n")
+        return ca.Function("agent_sanity", [x, u, e1n], [out_of_bounds(x, u, e1n)])
 
     def _consensus(self, E1, E1dot, W, quantizer):
         """``sum_j a_ij Q(e1i - e1j + w_ij)`` and its rate for every agent, (3, n) each:

@@ -13,13 +13,14 @@ files is `auvsym.simulation_files`'.
 import concurrent.futures
 import contextlib
 import dataclasses
+import math
 import shutil
 import tempfile
 import time
 
 import numpy as np
 
-from .budget import LONG_RUN_S, estimate_simulation
+from .budget import LONG_RUN_S, MAX_STEPS, BudgetError, estimate_simulation
 from .errors import AuvsymError, AuvsymRuntimeError
 from .evaluation import Buffered
 from .fleet_step import SANITY, MappedFleetStep, block_length
@@ -140,8 +141,12 @@ def plan(scenario, duration=None, dt=None, save_every=None, jit=None, compiled=F
     dt = float(dt if dt is not None else scenario.simulation.dt)
     duration = float(duration if duration is not None else scenario.simulation.duration)
     steps_exact = duration / dt
-    if not steps_exact >= 0.5:
+    if not int(round(steps_exact)) >= 1 if math.isfinite(steps_exact) else steps_exact != steps_exact:
         raise AuvsymError(f"duration {duration!r} s is shorter than one control period dt = {dt!r} s")
+    if not steps_exact <= MAX_STEPS:
+        raise BudgetError(f"duration {duration:g} s at dt {dt:g} s: {steps_exact:.4g} control steps; at most "
+                          f"{MAX_STEPS:.0e} are supported. Refused before starting: shorten the run or lengthen "
+                          f"the control period")
     check_horizon(scenario, duration)
     save_every = save_every or max(1, int(round(0.01 / dt)))
     if jit is None:  # the compiled C controllers: always (the mapped chunk compiles in about 1.5 s);
@@ -366,4 +371,6 @@ def _diagnose(sim, col):
             tau = d["tau"][0, i]
             if not np.isfinite(tau).all():
                 return i + 1, "its controller's force tau is no longer a finite number"
+            if not np.isfinite(d["e_v"][0, i]).all():
+                return i + 1, "its controller's output e_v is no longer a finite number"
     return 0, "a recorded fleet quantity (a Lyapunov function or an error metric) is no longer finite"

@@ -154,7 +154,9 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
         window = data["t"] >= 0.9 * step.duration - 0.5 * step.dt
         ss[METRICS.index("formation_error_max")] = (data["formation_error_max"][window].max()
                                                     if window.any() else float("nan"))
-    if not completed:  # the window was not run to its end: no steady state (null, never 0 = perfect)
+    # the window not run to its end, or holding no step (a horizon of a step or two): no steady state
+    # (null, never 0 = perfect); the step accumulates at t = k dt >= 0.9 duration - dt / 2
+    if not completed or (steps - 1) * step.dt < 0.9 * step.duration - 0.5 * step.dt:
         ss[:] = float("nan")
     final = Metrics.of(float("nan") if empty else data[name][-1] for name in METRICS)
     centroid_literal = (float("nan") if empty else float(np.linalg.norm(

@@ -181,7 +181,7 @@ def _definition_digest(out):
 def _free(path):
     """`path`, or `path`-2, -3, ... if it exists."""
     k, candidate = 1, path
-    while candidate.exists():
+    while os.path.lexists(candidate):  # a dangling link counts as taken: it is never followed
         k += 1
         candidate = path.with_name(f"{path.name}-{k}")
     return candidate

@@ -11,7 +11,7 @@ import math
 import reprlib
 import unicodedata
 
-__all__ = ["NAME_MAX", "NAME_MAX_BYTES", "NAME_GRAMMAR", "check_name", "short_repr", "printable", "c_comment_text",
+__all__ = ["NAME_MAX", "NAME_MAX_BYTES", "NAME_GRAMMAR", "check_name", "short_repr", "short_text", "printable", "c_comment_text",
            "is_number", "MAGNITUDE_MAX", "TableReader", "REQUIRED"]
 
 #: Longest scenario or vehicle name, in characters.
@@ -50,6 +50,12 @@ def printable(text, newlines=False):
 
 
 _UNPRINTABLE = ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp")
+
+
+def short_text(text, limit=_VALUE_CHARS):
+    """`printable` text cut to at most `limit` characters (the middle elided)."""
+    text = printable(text)
+    return text if len(text) <= limit else text[:limit // 2 - 2] + "..." + text[-(limit // 2 - 1):]
 
 
 def _name_char(ch):

@@ -24,6 +24,7 @@ from auvsym.control_law import INPUTS as INPUTS_TABLE, OUTPUTS as OUTPUTS_TABLE
 from auvsym.errors import AuvsymRuntimeError, OutputError
 from auvsym.files import LOCK_NAME, atomic_write, open_append, output_dir
 from auvsym.fleet_step import out_of_bounds
+from auvsym.scenario import load_scenario
 from auvsym.sweep_files import SweepFiles, csv_cell
 from mutants import nan_controller_file
 
@@ -154,18 +155,20 @@ def test_the_temporaries_of_a_killed_run_are_removed_when_the_directory_is_next_
 
 @pytest.fixture(scope="module")
 def bounds():
-    x, tau, e1 = ca.SX.sym("x", 12), ca.SX.sym("tau", 6), ca.SX.sym("e1")
-    return ca.Function("bounds", [x, tau, e1], [out_of_bounds(x, tau, e1)])
+    x, u, e1 = ca.SX.sym("x", 12), ca.SX.sym("u", 12), ca.SX.sym("e1")  # u = (tau, e_v)
+    return ca.Function("bounds", [x, u, e1], [out_of_bounds(x, u, e1)])
 
 
 @pytest.mark.parametrize("where,value", [("x", np.nan), ("x", np.inf), ("x", -np.inf), ("tau", np.nan),
-                                         ("tau", np.inf), ("e1", np.nan)])
+                                         ("tau", np.inf), ("e_v", np.nan), ("e_v", -np.inf), ("e1", np.nan)])
 def test_the_step_flags_every_non_finite_value(bounds, where, value):
-    x, tau, e1 = np.zeros(12), np.zeros(6), 0.0
+    x, tau, e1 = np.zeros(12), np.zeros(12), 0.0
     if where == "x":
         x[7] = value
     elif where == "tau":
         tau[2] = value
+    elif where == "e_v":
+        tau[9] = value
     else:
         e1 = value
     flagged = float(bounds(x, tau, e1))
@@ -174,7 +177,7 @@ def test_the_step_flags_every_non_finite_value(bounds, where, value):
 
 
 def test_a_finite_state_inside_the_bounds_is_not_flagged(bounds):
-    assert float(bounds(np.full(12, 0.1), np.full(6, 1e6), 5.0)) == 0.0
+    assert float(bounds(np.full(12, 0.1), np.full(12, 1e6), 5.0)) == 0.0
 
 
 @needs_cc
@@ -353,6 +356,7 @@ def test_a_scheduler_address_auvsym_cannot_use_is_bad_input(tmp_path, capsys, ad
     assert "--scheduler" in err_line(capsys)
 
 
+@pytest.mark.slow
 def test_a_long_sweep_says_so_and_an_unreachable_scheduler_writes_nothing(tmp_path, capsys):
     import socket
     with socket.socket() as s:  # a port nobody listens on
@@ -453,6 +457,7 @@ def test_a_fleet_of_one_is_verified_with_its_graph_checks_not_applicable(tmp_pat
     assert checks["eq54"]["verdict"] == "holds" and checks["eq54"]["samples"] == 300
 
 
+@pytest.mark.slow
 def test_a_fleet_of_one_sweeps(tmp_path, capsys):
     path = tmp_path / "one.toml"
     path.write_text(ONE)
@@ -520,3 +525,100 @@ def test_a_report_whose_simulation_diverges_at_step_0_is_a_clean_failure(tmp_pat
     assert "diverged at step 0 (t = 0 s), agent 1" in err_line(capsys)
     assert not (out / "index.html").exists()
     assert json.loads((out / "simulation" / "summary.json").read_text())["completed"] is False
+
+
+# ----- races and edges a hostile review found ---------------------------------------------------
+
+def test_a_temporary_swapped_for_a_link_while_written_changes_nothing_outside(tmp_path):
+    victim = tmp_path / "victim"
+    victim.write_text("secret\n")
+    victim.chmod(0o600)
+    out = tmp_path / "d"
+    out.mkdir()
+
+    def racing(f):  # another process replaces our temporary by a link to the victim mid-write
+        f.write(b"ours")
+        (tmp,) = [p for p in out.iterdir() if p.name.endswith(".tmp")]
+        tmp.unlink()
+        tmp.symlink_to(victim)
+    with pytest.raises(AuvsymRuntimeError, match="replaced"):
+        atomic_write(out / "summary.json", racing)
+    assert oct(victim.stat().st_mode & 0o777) == "0o600" and victim.read_text() == "secret\n"
+    assert not (out / "summary.json").exists() and not (out / "summary.json").is_symlink()
+
+
+def test_an_output_directory_swapped_for_a_link_during_the_run_gets_nothing_more(tmp_path):
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    out = tmp_path / "d"
+    with output_dir(out):
+        atomic_write(out / "a.json", "1\n")
+        out.rename(tmp_path / "d.old")
+        out.symlink_to(elsewhere)
+        with pytest.raises(AuvsymRuntimeError, match="was replaced during the run"):
+            atomic_write(out / "b.json", "2\n")
+    assert list(elsewhere.iterdir()) == []
+
+
+@needs_cc
+def test_a_controller_whose_e_v_is_nan_is_divergence(tmp_path, capsys):
+    from auvsym.control_law import controller_function
+    v = load_scenario("paper-admissible").agents[0].model
+    args = [ca.SX.sym(n, size) for n, size, *_ in INPUTS_TABLE]
+    tau, e_v, alpha = controller_function(v, name="evnan").call(args)
+    ca.Function("evnan", args, [tau, e_v + float("nan"), alpha], [n for n, *_ in INPUTS_TABLE],
+                [n for n, *_ in OUTPUTS_TABLE]).save(str(tmp_path / "ev.casadi"))
+    out = tmp_path / "run"
+    assert main(["simulate", "paper-admissible", "--controller", str(tmp_path / "ev.casadi"), "--duration", "0.05",
+                 "--out", str(out)]) == 3
+    assert "its controller's output e_v is no longer a finite number" in err_line(capsys)
+    assert json.loads((out / "summary.json").read_text())["completed"] is False
+
+
+def test_a_horizon_shorter_than_a_control_period_is_bad_input(tmp_path, capsys):
+    assert main(["simulate", "paper-admissible", "--duration", "0.05", "--dt", "0.1", "--controller", "casadi",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "shorter than one control period" in err_line(capsys)
+
+
+def test_a_steady_state_window_that_holds_no_step_is_null_not_zero(tmp_path, capsys):
+    # 0.05 s at dt = 0.03: steps at t = 0 and 0.03, the window [0.045, 0.05] holds none of them
+    out = tmp_path / "o"
+    assert main(["simulate", "paper-admissible", "--duration", "0.05", "--dt", "0.03", "--controller", "casadi",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is True and all(v is None for v in summary["steady_state"].values())
+
+
+@pytest.mark.parametrize("dt", ["1e-320", "5e-324"])
+def test_a_control_period_too_small_to_count_is_refused(tmp_path, capsys, dt):
+    assert main(["simulate", "paper-admissible", "--duration", "0.05", "--dt", dt, "--out", str(tmp_path / "o")]) == 2
+    assert "control steps" in err_line(capsys)
+
+
+def test_a_dangling_link_where_an_older_sweep_goes_is_passed_over(tmp_path):
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps({"digest": "b" * 64}))
+    (out / "points.jsonl").write_text("")
+    (out / "previous").mkdir()
+    (out / "previous" / ("b" * 16)).symlink_to(tmp_path / "nowhere")
+    SweepFiles(out, {"d": 1}, "a" * 64, ["key"], {})
+    assert (out / "previous" / ("b" * 16 + "-2") / "sweep.json").is_file()
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_an_integer_of_too_many_digits_is_bad_input(tmp_path, capsys):
+    path = tmp_path / "big.toml"
+    path.write_text(PAPER.replace("k_e1 = 0.5", "k_e1 = " + "7" * 5000))
+    assert main(["show", str(path)]) == 2
+    line = err_line(capsys)
+    assert "invalid TOML value" in line and len(line) < 600
+
+
+def test_a_long_unknown_key_is_cut_like_a_value(tmp_path, capsys):
+    path = tmp_path / "key.toml"
+    path.write_text(PAPER.replace("[gains]", '[gains]\n"' + "Q" * 3000 + '" = 1'))
+    assert main(["show", str(path)]) == 2
+    line = err_line(capsys)
+    assert "unknown key" in line and "..." in line and len(line) < 700
