@@ -21,7 +21,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from .files import DEFAULT_ROOT, output_dir
+from .files import DEFAULT_ROOT, output_dir, remove
 from .scenario import Scenario, load_scenario
 from .simulation import DivergenceError, plan
 from .simulation import simulate as _simulate
@@ -263,7 +263,7 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
         try:
             return CodegenResult(gen, compile_shared(gen))
         except CompilerError:  # the compiler ran and failed: the manifest must not vouch for that code
-            gen.files["manifest"].unlink(missing_ok=True)
+            remove(gen.files["manifest"])
             raise
 
 

@@ -22,8 +22,8 @@ import json
 import math
 import os
 import re
+import secrets
 import stat
-import tempfile
 import threading
 import tomllib
 from pathlib import Path
@@ -34,15 +34,16 @@ from .errors import AuvsymRuntimeError, OutputError
 from .validation import short_repr
 
 __all__ = ["INPUT_MAX_BYTES", "LOCK_NAME", "DEFAULT_ROOT", "read_input", "atomic_write", "output_dir",
-           "sha256_file", "json_text", "plain", "digest", "open_append"]
+           "sha256_file", "json_text", "plain", "digest", "open_append", "remove"]
 
 #: Largest scenario or vehicle file read, in bytes.
 INPUT_MAX_BYTES = 4 * 1024 * 1024
 #: The lock file of an output directory.
 LOCK_NAME = ".auvsym.lock"
 _CLOEXEC = getattr(os, "O_CLOEXEC", 0)
-_HELD, _HELD_LOCK = {}, threading.Lock()  # directory -> [lock fd, times this process holds it]
-_HELD_BY_PATH = {}  # absolute path of a held directory -> its (st_dev, st_ino) when locked
+#: held directory (absolute path) -> [lock fd, times this process holds it, the path, the directory's
+#: fd, its (st_dev, st_ino)]
+_HELD, _HELD_LOCK = {}, threading.Lock()
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -125,6 +126,15 @@ def _open_reason(exc):
 def atomic_write(path, content):
     """Write `content` to `path` atomically.
 
+    In an output directory this process holds (`output_dir`), every step
+    goes through the directory's own descriptor, opened when it was locked
+    (``openat``, ``renameat``): the temporary is created there with
+    ``O_EXCL | O_NOFOLLOW``, its mode set on the open file, and it is renamed
+    into place there, so that nothing is written through a link and nothing
+    lands in another directory, even if the directory's name is swapped for a
+    link while the file is written (then the write is refused). Elsewhere
+    (the compile cache) the same by path.
+
     Parameters
     ----------
     path : str or pathlib.Path
@@ -138,13 +148,15 @@ def atomic_write(path, content):
     Raises
     ------
     auvsym.errors.AuvsymRuntimeError
-        If writing fails (disk full, directory read-only, file too large);
-        the temporary file is removed and `path` is left as it was.
+        If writing fails (disk full, directory read-only, file too large,
+        the directory replaced during the run); the temporary file is
+        removed and `path` is left as it was.
     """
     path = Path(path)
-    _check_held(path.parent)
+    held = _held(path.parent)
+    dirfd = held[3] if held else None
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        fd, tmp = _temporary(path, dirfd)
     except OSError as exc:
         raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
     try:
@@ -157,37 +169,75 @@ def atomic_write(path, content):
             os.fsync(f.fileno())
             os.fchmod(f.fileno(), 0o644)  # on the open file: a name swapped for a link changes nothing
             written = os.fstat(f.fileno())
-        now = os.lstat(tmp)  # still the file written, not a link or another file put in its place?
+        now = os.stat(tmp, dir_fd=dirfd, follow_symlinks=False)  # still the file written, not a link put there?
         if (now.st_dev, now.st_ino) != (written.st_dev, written.st_ino):
             raise AuvsymRuntimeError(f"cannot write {path}: its temporary was replaced by another file or a link "
                                      f"while it was written (another process writes in this directory)")
-        _check_held(path.parent)
-        os.replace(tmp, path)
+        if held:
+            _check_identity(path.parent, held[4])
+        os.replace(tmp, path.name if held else path, src_dir_fd=dirfd, dst_dir_fd=dirfd)
     except BaseException as exc:
         with contextlib.suppress(OSError):
-            os.unlink(tmp)
+            os.unlink(tmp, dir_fd=dirfd)  # a link is removed itself, never what it points to
         if isinstance(exc, OSError):
             raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
     return path
 
 
-def _check_held(directory):
-    """Raise `AuvsymRuntimeError` if `directory` is an output directory this
-    process holds (`output_dir`) and is no longer the directory it locked
-    (renamed away and replaced, by a link or another directory)."""
+#: The temporaries auvsym writes, and the only names its clean-up removes.
+_TEMPORARY = re.compile(r"\.auvsym-tmp\..+\.[0-9a-f]{16}|\.auvsym-write-test\.[0-9a-f]{16}")
+
+
+def _temporary(path, dirfd=None, probe=False):
+    """``(fd, name)`` of a fresh temporary next to `path` (``O_EXCL |
+    O_NOFOLLOW``, mode 0600), named by `_TEMPORARY`: in the directory of
+    `dirfd` by its name, else by its path."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | _CLOEXEC
+    for _ in range(100):
+        name = (f".auvsym-write-test.{secrets.token_hex(8)}" if probe
+                else f".auvsym-tmp.{path.name}.{secrets.token_hex(8)}")
+        target = name if dirfd is not None else str(path.parent / name)
+        try:
+            return os.open(target, flags, 0o600, dir_fd=dirfd), target
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no free temporary name")
+
+
+def remove(path):
+    """Remove `path` if it exists (through its held directory's descriptor,
+    as `atomic_write` writes); a link is removed itself."""
+    path = Path(path)
+    held = _held(path.parent)
+    with contextlib.suppress(FileNotFoundError):
+        if held:
+            _check_identity(path.parent, held[4])
+            os.unlink(path.name, dir_fd=held[3])
+        else:
+            os.unlink(path)
+
+
+def _held(directory):
+    """The `_HELD` entry of `directory` if this process holds it, else None."""
     with _HELD_LOCK:
-        held = _HELD_BY_PATH.get(os.path.abspath(directory))
-    if held is not None:
-        _check_held_identity(directory, held)
+        return _HELD.get(_key(directory))
 
 
-def _check_held_identity(directory, held):
+def _key(path):
+    """How a held directory is known: its absolute path, links not resolved
+    (a name swapped for a link must not resolve to the directory it names)."""
+    return os.path.abspath(path)
+
+
+def _check_identity(directory, identity):
+    """Raise `AuvsymRuntimeError` unless `directory` still names the directory
+    of `identity` ``(st_dev, st_ino)``, the one locked."""
     try:
         info = os.lstat(directory)
     except OSError:
         info = None
-    if info is None or (info.st_dev, info.st_ino) != held:
+    if info is None or (info.st_dev, info.st_ino) != identity:
         raise AuvsymRuntimeError(f"output directory {short_repr(str(directory))}: was replaced during the run "
                                  f"(not the directory auvsym locked); nothing more is written there")
 
@@ -205,42 +255,72 @@ def sha256_file(path):
 DEFAULT_ROOT = "auvsym-out"
 
 
-def _links(path):
-    """The components of `path` that are symbolic links and that auvsym does
-    not take from the user: the directory itself, every component below an
+def _own(path):
+    """How many trailing components of `path` auvsym names itself and opens
+    without following a link: the directory itself, every component below an
     output directory this process holds (a report's ``simulation/``), and
-    every component of a path in the default tree (`DEFAULT_ROOT`, which
-    auvsym names itself)."""
+    every component of a path in the default tree (`DEFAULT_ROOT`). Returns
+    ``(base, own)``: the held ancestor's entry (or None) and the components
+    after the base."""
     parts = path.parts
     if not path.is_absolute() and parts and parts[0] == DEFAULT_ROOT:
-        first = 1
-    else:
-        with _HELD_LOCK:
-            held = set(_HELD)
-        first = next((k + 1 for k in range(1, len(parts)) if os.path.realpath(Path(*parts[:k])) in held),
-                     len(parts))
-    return [Path(*parts[:k]) for k in range(first, len(parts) + 1) if Path(*parts[:k]).is_symlink()]
+        return None, list(parts)
+    with _HELD_LOCK:
+        for k in range(1, len(parts)):
+            entry = _HELD.get(_key(Path(*parts[:k])))
+            if entry is not None:
+                return entry, list(parts[k:])
+    return None, list(parts[-1:])
 
 
-def _check_dir(path, option):
+def _open_dir(path, option):
+    """Create (as needed) and open `path` as a directory: the user's part of
+    the path by name, every component auvsym names (`_own`) with ``mkdirat``
+    and ``openat(O_NOFOLLOW)`` from the one before. Returns its fd."""
     name = short_repr(str(path))
+    entry, own = _own(path)
+    flags = os.O_RDONLY | os.O_DIRECTORY | _CLOEXEC
+    user = Path(*path.parts[:len(path.parts) - len(own)]) if len(own) < len(path.parts) else Path(".")
     try:
-        links = _links(path)
-        exists = path.exists()
-    except OSError as exc:  # a name too long, a loop of links
-        raise OutputError(f"{option} {name}: cannot be used ({exc.strerror or exc})") from None
-    if links:
-        raise OutputError(f"{option} {name}: {short_repr(str(links[0]))} is a symbolic link, which auvsym "
-                          f"never writes through; name the directory it points to, or remove the link")
-    if exists and not path.is_dir():
-        raise OutputError(f"{option} {name}: exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-test-")
-        os.close(fd)
-        os.unlink(probe)
+        if entry is not None:
+            _check_identity(Path(entry[2]), entry[4])
+            fd = os.dup(entry[3])
+        else:
+            user.mkdir(parents=True, exist_ok=True)
+            fd = os.open(user, flags)
+    except AuvsymRuntimeError as exc:
+        raise OutputError(str(exc)) from None
     except OSError as exc:
-        raise OutputError(f"{option} {name}: cannot write there ({exc.strerror or exc})") from None
+        raise OutputError(f"{option} {name}: cannot be used ({exc.strerror or exc})") from None
+    here = Path(entry[2]) if entry is not None else user
+    for comp in own:
+        here = here / comp
+        try:
+            with contextlib.suppress(FileExistsError):
+                os.mkdir(comp, 0o755, dir_fd=fd)
+            nfd = os.open(comp, flags | os.O_NOFOLLOW, dir_fd=fd)
+        except OSError as exc:  # Linux says ENOTDIR, not ELOOP, for a link opened O_DIRECTORY | O_NOFOLLOW
+            with contextlib.suppress(OSError):
+                if stat.S_ISLNK(os.stat(comp, dir_fd=fd, follow_symlinks=False).st_mode):
+                    exc.errno = errno.ELOOP
+            what = {errno.ELOOP: "is a symbolic link, which auvsym never writes through; name the directory it "
+                                 "points to, or remove the link",
+                    errno.ENOTDIR: "exists and is not a directory"}.get(exc.errno, f"cannot be used ({exc.strerror})")
+            raise OutputError(f"{option} {name}: {short_repr(str(here))} {what}") from None
+        finally:
+            os.close(fd)
+        fd = nfd
+    return fd
+
+
+def _check_writable(fd, path, option):
+    """Create and remove a probe file in the directory of `fd`."""
+    try:
+        probe, name = _temporary(Path(path) / "x", fd, probe=True)
+        os.close(probe)
+        os.unlink(name, dir_fd=fd)
+    except OSError as exc:
+        raise OutputError(f"{option} {short_repr(str(path))}: cannot write there ({exc.strerror or exc})") from None
 
 
 @contextlib.contextmanager
@@ -250,6 +330,8 @@ def output_dir(path, option="output directory"):
     Creates the directory, checks that it is writable and takes an exclusive
     lock; a second run on the same directory is refused while the first
     holds it. Re-entrant: a process that holds the lock may enter again.
+    The directory stays open while it is held: `atomic_write`, `open_append`
+    and `remove` work through that descriptor.
 
     Parameters
     ----------
@@ -263,21 +345,27 @@ def output_dir(path, option="output directory"):
     Raises
     ------
     auvsym.errors.OutputError
-        Not a directory, not writable, or locked by another run (the message
-        names the holder's pid).
+        Not a directory, a symbolic link, not writable, or locked by another
+        run (the message names the holder's pid).
     """
     path = Path(path)
-    _check_dir(path, option)
-    key = os.path.realpath(path)
+    key = _key(path)
     with _HELD_LOCK:  # re-entrant within this process (flock is per open file)
         held = _HELD.get(key)
         if held is not None:
             held[1] += 1
     if held is None:
-        fd, identity = _lock(path, option)
+        dirfd = _open_dir(path, option)
+        try:
+            _check_writable(dirfd, path, option)
+            info = os.fstat(dirfd)
+            fd = _lock(path, dirfd, option)
+        except BaseException:
+            os.close(dirfd)
+            raise
         with _HELD_LOCK:
-            _HELD[key] = [fd, 1, os.path.abspath(path)]
-            _HELD_BY_PATH[os.path.abspath(path)] = identity
+            _HELD[key] = [fd, 1, key, dirfd, (info.st_dev, info.st_ino)]
+        _remove_stale_temporaries(dirfd)
     try:
         yield path
     finally:
@@ -286,23 +374,18 @@ def output_dir(path, option="output directory"):
             entry[1] -= 1
             if entry[1] == 0:
                 del _HELD[key]
-                _HELD_BY_PATH.pop(entry[2], None)
                 os.close(entry[0])  # releases the lock
+                os.close(entry[3])
 
 
-def _lock(path, option):
-    """Open ``path/LOCK_NAME`` and take its exclusive lock: ``(the open fd,
-    the directory's (st_dev, st_ino))``.
+def _lock(path, dirfd, option):
+    """Open `LOCK_NAME` in the directory of `dirfd` and take its exclusive
+    lock; the open fd.
 
     The lock file is opened without following a link (``O_NOFOLLOW``) and
     must be a regular file with one name: a planted symbolic or hard link is
     refused, never truncated or written through."""
-    try:  # the directory itself first, without following a link: the lock is made in it, by its fd
-        dirfd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | _CLOEXEC)
-    except OSError as exc:
-        raise OutputError(f"{option} {str(path)!r}: cannot be opened as a directory ({exc.strerror})") from None
     try:
-        here = os.fstat(dirfd)
         fd = os.open(LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | _CLOEXEC, 0o644,
                      dir_fd=dirfd)
     except OSError as exc:
@@ -310,8 +393,6 @@ def _lock(path, option):
             raise OutputError(f"{option} {str(path)!r}: its lock file {LOCK_NAME} is a symbolic link, which "
                               f"auvsym never writes through; remove it") from None
         raise OutputError(f"{option} {str(path)!r}: cannot create the lock file ({exc.strerror})") from None
-    finally:
-        os.close(dirfd)
     info = os.fstat(fd)
     if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
         os.close(fd)
@@ -328,42 +409,38 @@ def _lock(path, option):
                           f"wait for it to finish or choose another output directory") from None
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-    identity = (here.st_dev, here.st_ino)
-    _remove_stale_temporaries(path)
-    try:
-        _check_held_identity(path, identity)
-    except AuvsymRuntimeError as exc:
-        os.close(fd)
-        raise OutputError(str(exc)) from None
-    return fd, identity
+    return fd
 
 
-#: What `atomic_write` and `_check_dir` name their temporaries.
-_TEMPORARY = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp|\.write-test-[A-Za-z0-9_]{8}")
-
-
-def _remove_stale_temporaries(path):
-    """Remove the temporaries a killed run left in `path` (`atomic_write`'s
-    ``.<name>.XXXXXXXX.tmp``): the caller holds the directory's lock, so no
-    other run is writing one. Directories are left; ``unlink`` removes a
-    link itself, never what it points to."""
-    with contextlib.suppress(OSError), os.scandir(path) as entries:
+def _remove_stale_temporaries(dirfd):
+    """Remove the temporaries a killed run left in the directory of `dirfd`
+    (`_TEMPORARY`: ``.auvsym-tmp.<name>.<16 hex digits>``, names no other
+    program writes): the caller holds the directory's lock, so no other run
+    is writing one. Directories are left; ``unlink`` removes a link itself,
+    never what it points to."""
+    with contextlib.suppress(OSError), os.scandir(dirfd) as entries:
         for entry in entries:
             if _TEMPORARY.fullmatch(entry.name) and not entry.is_dir(follow_symlinks=False):
                 with contextlib.suppress(OSError):
-                    os.unlink(entry.path)
+                    os.unlink(entry.name, dir_fd=dirfd)
 
 
 def open_append(path):
     """A file descriptor of `path` opened for appending, never through a link
-    (``O_NOFOLLOW``; a file with another hard link is refused too).
+    (``O_NOFOLLOW``, through its held directory's descriptor as
+    `atomic_write`; a file with another hard link is refused too).
 
     Raises
     ------
     auvsym.errors.AuvsymRuntimeError
     """
+    path = Path(path)
+    held = _held(path.parent)
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | _CLOEXEC, 0o644)
+        if held:
+            _check_identity(path.parent, held[4])
+        fd = os.open(path.name if held else path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | _CLOEXEC,
+                     0o644, dir_fd=held[3] if held else None)
     except OSError as exc:
         raise AuvsymRuntimeError(f"cannot write {path}: {exc.strerror or exc}") from None
     info = os.fstat(fd)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import atomic_write, json_text, sha256_file
+from .files import atomic_write, json_text, remove, sha256_file
 
 __all__ = ["OUTPUT_FILES", "invalidate", "write_outputs", "check_outputs", "csv_rows", "save_npz"]
 
@@ -21,7 +21,7 @@ OUTPUT_FILES = ("trajectory.npz", "trajectory.csv")
 def invalidate(out_dir):
     """Remove a previous run's ``summary.json``: from now on the directory
     holds no result posing as complete, until `write_outputs` finishes."""
-    (Path(out_dir) / "summary.json").unlink(missing_ok=True)
+    remove(Path(out_dir) / "summary.json")
 
 
 def save_npz(file, arrays):

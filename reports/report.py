@@ -16,7 +16,7 @@ import numpy as np
 
 import auvsym
 from auvsym import load
-from auvsym.files import LOCK_NAME, atomic_write, json_text, plain
+from auvsym.files import LOCK_NAME, atomic_write, json_text, plain, remove
 
 from . import figures
 from .html import render
@@ -51,7 +51,7 @@ def prepare_out_dir(out):
     out = Path(out)
     atomic_write(out / MARKER, "auvsym report directory\n")
     for name in ("index.html", "report.json"):
-        (out / name).unlink(missing_ok=True)
+        remove(out / name)
 
 
 def _edge_norm(scenario, e1):

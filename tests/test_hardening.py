@@ -210,7 +210,7 @@ def test_concurrent_runs_into_one_directory_never_mix(tmp_path):
     codes = sorted(p.wait() for p in runs)
     assert codes in ([0, 0], [0, 2])  # serialised by chance, or the second refused
     assert check_outputs(out) == []
-    assert not list(out.glob(".*.tmp"))
+    assert not list(out.glob(".auvsym-tmp.*"))
 
 
 def test_a_summary_next_to_another_runs_file_is_detected(tmp_path):
@@ -259,7 +259,7 @@ def test_disk_full_during_the_run_exits_3_and_leaves_nothing_complete(tmp_path):
                           "--controller", "casadi", "--out", str(out)], capture_output=True, text=True)
     assert res.returncode == 3, res.stderr
     assert "cannot write" in res.stderr and "Traceback" not in res.stderr
-    assert not (out / "summary.json").exists() and not list(out.glob(".*.tmp"))
+    assert not (out / "summary.json").exists() and not list(out.glob(".auvsym-tmp.*"))
 
 
 # ----- bad input: one line, exit 2 (never a traceback) -----------------------------------

@@ -22,7 +22,7 @@ import pytest
 from auvsym.cli import main
 from auvsym.control_law import INPUTS as INPUTS_TABLE, OUTPUTS as OUTPUTS_TABLE
 from auvsym.errors import AuvsymRuntimeError, OutputError
-from auvsym.files import LOCK_NAME, atomic_write, open_append, output_dir
+from auvsym.files import LOCK_NAME, atomic_write, open_append, output_dir, remove
 from auvsym.fleet_step import out_of_bounds
 from auvsym.scenario import load_scenario
 from auvsym.sweep_files import SweepFiles, csv_cell
@@ -138,17 +138,19 @@ def test_a_previous_directory_planted_as_a_link_is_refused(tmp_path):
 def test_the_temporaries_of_a_killed_run_are_removed_when_the_directory_is_next_locked(tmp_path):
     out = tmp_path / "d"
     out.mkdir()
-    stale = out / ".trajectory.npz.abcd1234.tmp"  # what atomic_write names its temporaries
+    stale = out / ".auvsym-tmp.trajectory.npz.0123456789abcdef"  # what atomic_write names its temporaries
     stale.write_bytes(b"\0" * 1000)
-    keep = out / ".trajectory.npz.not-ours"
-    keep.write_text("x")
+    keep = [out / ".trajectory.npz.not-ours", out / ".notes.20261217.tmp", out / ".write-test-MYDATA01",
+            out / ".auvsym-tmp.x.0123456789ABCDEF"]  # a user's files, whatever they look like, stay
+    for k in keep:
+        k.write_text("x")
     victim = tmp_path / "victim"
     victim.write_text("DATA\n")
-    (out / ".summary.json.efgh5678.tmp").symlink_to(victim)  # a link is removed, never its target
+    (out / ".auvsym-tmp.summary.json.fedcba9876543210").symlink_to(victim)  # a link is removed, never its target
     with output_dir(out):
         pass
-    assert not stale.exists() and keep.exists()
-    assert not (out / ".summary.json.efgh5678.tmp").is_symlink() and victim.read_text() == "DATA\n"
+    assert not stale.exists() and all(k.exists() for k in keep)
+    assert not (out / ".auvsym-tmp.summary.json.fedcba9876543210").is_symlink() and victim.read_text() == "DATA\n"
 
 
 # ----- NaN is divergence ----------------------------------------------------------------
@@ -538,10 +540,10 @@ def test_a_temporary_swapped_for_a_link_while_written_changes_nothing_outside(tm
 
     def racing(f):  # another process replaces our temporary by a link to the victim mid-write
         f.write(b"ours")
-        (tmp,) = [p for p in out.iterdir() if p.name.endswith(".tmp")]
+        (tmp,) = [p for p in out.iterdir() if p.name.startswith(".auvsym-tmp.")]
         tmp.unlink()
         tmp.symlink_to(victim)
-    with pytest.raises(AuvsymRuntimeError, match="replaced"):
+    with output_dir(out), pytest.raises(AuvsymRuntimeError, match="replaced"):
         atomic_write(out / "summary.json", racing)
     assert oct(victim.stat().st_mode & 0o777) == "0o600" and victim.read_text() == "secret\n"
     assert not (out / "summary.json").exists() and not (out / "summary.json").is_symlink()
@@ -550,6 +552,7 @@ def test_a_temporary_swapped_for_a_link_while_written_changes_nothing_outside(tm
 def test_an_output_directory_swapped_for_a_link_during_the_run_gets_nothing_more(tmp_path):
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
+    (elsewhere / "summary.json").write_text("VICTIM\n")
     out = tmp_path / "d"
     with output_dir(out):
         atomic_write(out / "a.json", "1\n")
@@ -557,7 +560,32 @@ def test_an_output_directory_swapped_for_a_link_during_the_run_gets_nothing_more
         out.symlink_to(elsewhere)
         with pytest.raises(AuvsymRuntimeError, match="was replaced during the run"):
             atomic_write(out / "b.json", "2\n")
-    assert list(elsewhere.iterdir()) == []
+        with pytest.raises(AuvsymRuntimeError, match="was replaced during the run"):
+            open_append(out / "points.jsonl")
+        with pytest.raises(AuvsymRuntimeError, match="was replaced during the run"):
+            remove(out / "summary.json")
+        with pytest.raises(OutputError, match="was replaced during the run"):
+            with output_dir(out / "controller"):
+                pass
+    assert sorted(p.name for p in elsewhere.iterdir()) == ["summary.json"]  # the victim's, untouched
+    assert (tmp_path / "d.old" / "a.json").read_text() == "1\n"
+
+
+def test_the_directory_renamed_mid_write_gets_the_file_never_its_new_name(tmp_path):
+    # the write goes through the locked directory's descriptor: a name swapped between the check and
+    # the rename cannot redirect it
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    out = tmp_path / "d"
+
+    def swap(f):
+        f.write(b"ours")
+        out.rename(tmp_path / "d.old")
+        out.symlink_to(elsewhere)
+    with output_dir(out):
+        with pytest.raises(AuvsymRuntimeError, match="was replaced during the run"):
+            atomic_write(out / "summary.json", swap)
+    assert list(elsewhere.iterdir()) == [] and not list((tmp_path / "d.old").glob(".auvsym-tmp.*"))
 
 
 @needs_cc
