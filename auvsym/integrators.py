@@ -10,7 +10,9 @@ __all__ = ["INTEGRATOR_OPTIONS", "INTEGRATORS", "FIXED_STEP"]
 #: can track; see the sampling-period check).
 INTEGRATOR_OPTIONS = {
     "rk": {"number_of_finite_elements": 1},
-    "collocation": {"number_of_finite_elements": 1, "interpolation_order": 3},
+    # CasADi's fast_newton rootfinder generates C (its default, newton, does not: the compiled chunk
+    # would not build)
+    "collocation": {"number_of_finite_elements": 1, "interpolation_order": 3, "rootfinder": "fast_newton"},
     "cvodes": {"abstol": 1e-10, "reltol": 1e-10},
     "idas": {"abstol": 1e-10, "reltol": 1e-10},
 }

@@ -102,7 +102,15 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     with _private_dir("auvsym-jit-") as jit_dir:
         sim = MappedFleetStep(scenario, controllers, controller_label, dt, integrator, duration, jit, libraries)
         sim.jit_dir = jit_dir
-        return _run(sim, scenario, steps, dt, save_every, chunk, x0, progress)
+        try:
+            return _run(sim, scenario, steps, dt, save_every, chunk, x0, progress)
+        except RuntimeError as exc:
+            if isinstance(exc, AuvsymRuntimeError) or "Function::operator()" not in str(exc):
+                raise
+            # an adaptive integrator that gives up (CVODES' CV_TOO_MUCH_WORK, IDAS'): its own last words
+            reason = str(exc).strip().splitlines()[-1].rsplit(": ", 1)[-1]
+            raise AuvsymRuntimeError(f"the plant's integrator {sim.integrator} failed: {reason[:300]} (shorter "
+                                     f"control period, or the fixed-step rk)") from None
 
 
 @dataclasses.dataclass(frozen=True)

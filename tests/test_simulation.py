@@ -198,3 +198,22 @@ def test_cli_text_shows_the_load_and_the_jumps_and_docs_name_every_key(tmp_path,
     keys |= set(summary["communication"]["per_link"][0])
     missing = sorted(k for k in keys if f"`{k}`" not in doc)
     assert not missing, missing
+
+
+def test_an_adaptive_integrator_that_gives_up_is_one_line_exit_3(tmp_path, capsys):
+    # dt = 1e-3 is past the stable period: the state explodes and CVODES stops (CV_TOO_MUCH_WORK)
+    assert main(["simulate", "paper-admissible", "--duration", "0.05", "--dt", "1e-3", "--integrator", "cvodes",
+                 "--out", str(tmp_path / "o")]) == 3
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith("auvsym: failed: the plant's integrator cvodes failed: CVode returned")
+    assert "internal error" not in "\n".join(lines)
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (Debian package gcc)")
+def test_collocation_runs_in_the_compiled_chunk(tmp_path, capsys):
+    # its rootfinder (fast_newton) generates C; CasADi's default newton does not, and the chunk did not build
+    out = tmp_path / "o"
+    assert main(["simulate", "paper-admissible", "--duration", "0.05", "--integrator", "collocation",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["integrator"] == "collocation" and summary["jit"] == "chunk" and summary["completed"]
