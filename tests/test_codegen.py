@@ -143,7 +143,7 @@ def test_generation_is_deterministic(paper, tmp_path):
     names = sorted(p.name for p in a.out_dir.iterdir() if p.name != LOCK_NAME)
     assert names == sorted(p.name for p in b.out_dir.iterdir() if p.name != LOCK_NAME)
     match, mismatch, errors = filecmp.cmpfiles(a.out_dir, b.out_dir, names, shallow=False)
-    assert not mismatch and not errors and len(match) == 7
+    assert not mismatch and not errors and len(match) == 7  # the 7 files generate() documents
 
 
 def test_manifest_matches_function(built):

@@ -178,7 +178,7 @@ def test_hysteresis_no_chatter_versus_literal_reading(delta, u_min):
     switches_sm = int(np.count_nonzero(np.diff(q_sm)))
     switches_lit = int(np.count_nonzero(np.diff(q_lit)))
     assert switches_sm <= 3, switches_sm
-    assert switches_lit >= 1000, switches_lit
+    assert switches_lit >= 1000, switches_lit  # regression pin: the chatter measured on this noisy input
 
 
 def test_hysteresis_sign_change_passes_through_zero():

@@ -57,7 +57,7 @@ def test_remus_table_follows_from_fossen_formulas(remus, key):
 def test_M_is_symmetric_positive_definite(remus):  # P1
     M = remus.M
     np.testing.assert_array_equal(M, M.T)
-    assert np.linalg.eigvalsh(M).min() > 0.15  # smallest: roll, ~0.158 kg m^2
+    assert np.linalg.eigvalsh(M).min() > 0.15  # smallest: roll, ~0.158 kg m^2 (regression pin of the data)
 
 
 def test_M_RB_coupling_structure(remus):
