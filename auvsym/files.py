@@ -256,12 +256,12 @@ DEFAULT_ROOT = "auvsym-out"
 
 
 def _own(path):
-    """How many trailing components of `path` auvsym names itself and opens
+    """The trailing components of `path` that auvsym names itself and opens
     without following a link: the directory itself, every component below an
     output directory this process holds (a report's ``simulation/``), and
     every component of a path in the default tree (`DEFAULT_ROOT`). Returns
-    ``(base, own)``: the held ancestor's entry (or None) and the components
-    after the base."""
+    ``(entry, own)``: the held ancestor's `_HELD` entry (or None) and those
+    components."""
     parts = path.parts
     if not path.is_absolute() and parts and parts[0] == DEFAULT_ROOT:
         return None, list(parts)
