@@ -11,7 +11,10 @@ output directories and JSON encoding.
 * `output_dir` checks that a directory can be used for results and holds an
   exclusive lock on it for the duration of a run (`fcntl.flock` on
   ``.auvsym.lock``, which names the holder's pid); the kernel releases the
-  lock when the holder dies, so a crashed run never blocks the next one.
+  lock when the holder dies, so a crashed run never blocks the next one. It
+  keeps the directory open: `atomic_write`, `open_append` and `remove` work
+  through that descriptor, so no file is written through a link auvsym did
+  not create, even if the directory's name is swapped during the run.
 """
 
 import contextlib
