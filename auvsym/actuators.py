@@ -24,8 +24,12 @@ summed force with respect to the commands, independent of the command:
 
 The REMUS 100 numbers are those of Fossen's Python Vehicle Simulator,
 ``vehicles/remus100.py`` (``remus100.dynamics``); the built-in vehicle file
-cites each one. Nothing here is used by the simulation yet: the closed loop
-applies the paper's ideal actuation.
+cites each one. A `Channel` is one generalized-force channel of the
+``[limits]`` box (the *generalized-force surrogate*, `surrogate`): ``B = I``
+on the channels with a positive limit.
+
+`auvsym.actuation` puts them in the loop (allocation, lag, applied force)
+under a scenario's ``[actuation] model = "vehicle"``.
 """
 
 import dataclasses
@@ -34,8 +38,9 @@ import math
 import casadi as ca
 import numpy as np
 
-__all__ = ["Actuator", "Thruster", "Propeller", "Fin", "KINDS", "read_actuators",
-           "effectiveness", "effectiveness_function", "Actuation", "actuation_rank"]
+__all__ = ["Actuator", "Thruster", "Propeller", "Fin", "Channel", "KINDS", "read_actuators", "surrogate",
+           "effectiveness", "effectiveness_function", "command_ranges", "extra_force", "Actuation",
+           "actuation_rank", "to_data"]
 
 #: Density of sea water, kg/m^3 (Fossen's ``rho`` in ``remus100.py``).
 RHO_SEA = 1026.0
@@ -166,8 +171,62 @@ class Fin(Actuator):
         return -self.angle_max, self.angle_max
 
 
+@dataclasses.dataclass(frozen=True)
+class Channel(Actuator):
+    """One channel of the generalized-force surrogate (`surrogate`): its
+    command is the generalized force of that channel itself, within
+    ``[-limit, limit]``; no lag (``time_constant = 0``)."""
+
+    channel: int = 0  #: 0..5: X, Y, Z, K, M, N
+    limit: float = 0.0  #: N or N m, > 0
+
+    kind = "channel"
+
+    def force(self, nu, u):
+        e = ca.DM.zeros(6, 1)
+        e[self.channel] = 1.0
+        return e * u
+
+    def command_range(self, nu):
+        return -self.limit, self.limit
+
+
 #: The actuator types of a vehicle file's ``[[actuator]]`` tables.
 KINDS = {cls.kind: cls for cls in (Thruster, Propeller, Fin)}
+
+_CHANNELS = ("X", "Y", "Z", "K", "M", "N")
+
+
+def surrogate(limits):
+    """The generalized-force surrogate of a vehicle's ``[limits]`` box
+    (`auvsym.vehicle.VehicleLimits`): one `Channel` per channel with a
+    positive limit (a zero limit is a channel the vehicle cannot actuate)."""
+    bounds = tuple(limits.force) + tuple(limits.moment)
+    return tuple(Channel(name=f"{_CHANNELS[k]}_surrogate", time_constant=0.0, channel=k, limit=float(b))
+                 for k, b in enumerate(bounds) if b > 0)
+
+
+def command_ranges(actuators, nu):
+    """``(u_min, u_max)`` of the commands at `nu`, each (m,) (CasADi expressions)."""
+    pairs = [a.command_range(nu) for a in actuators]
+    return ca.vertcat(*[p[0] for p in pairs]), ca.vertcat(*[p[1] for p in pairs])
+
+
+def extra_force(actuators, nu, u):
+    """The part of the actuators' force that is not ``B(nu) u``: the fins'
+    drag (`Fin.drag`), shape (6,). The allocation does not see it; the plant
+    does."""
+    total = ca.DM.zeros(6, 1)
+    for k, a in enumerate(actuators):
+        if isinstance(a, Fin):
+            total = total + a.drag(nu, u[k])
+    return total
+
+
+def to_data(actuator):
+    """An actuator as plain data (its kind and fields): the vehicle's digest
+    and the codegen manifest."""
+    return {"type": actuator.kind, **dataclasses.asdict(actuator)}
 
 
 # ----- the effectiveness matrix -------------------------------------------------

@@ -40,6 +40,7 @@ from .kinematics import PITCH_LIMIT
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
 from .run_plan import JitMode, check_integrator, jit_mode
 from . import channel_load, lyapunov_jumps
+from .actuation import actuator_layers, padded_size
 from .observers import ObserverNetwork
 from .quantizers import HYSTERESIS_CONSTANTS, LOG_CONSTANTS
 from .state_layout import PARAMS_BAND, PARAMS_GAINS, StateLayout
@@ -130,7 +131,11 @@ class FleetStep:
         self.offsets = ca.DM(np.array([a.offset for a in scenario.agents]).T.reshape(3, n))
         self.formation_every_step = n <= PAIRWISE_MAX
         # the links' counters exist under a quantizer of the measurements
-        self.layout = lay = StateLayout(n, self.n_obs, m, m if self.loop.quantized else 0, self.distributed)
+        #: the actuator layer of each vehicle (`auvsym.actuation`), none under ideal actuation
+        self.layers = actuator_layers(scenario)
+        self.n_act = padded_size(scenario)
+        self.layout = lay = StateLayout(n, self.n_obs, m, m if self.loop.quantized else 0, self.distributed,
+                                        self.n_act)
         self.slices, self.nz, self.nu, self.u_slices = lay.slices, lay.nz, lay.nu, lay.u_slices
         self.dynamics_slices, self.record_slices, self.nzd, self.nzr = (lay.dynamics_slices, lay.record_slices,
                                                                          lay.nzd, lay.nzr)
@@ -138,6 +143,9 @@ class FleetStep:
         rec = [("eta", 6), ("nu", 6), ("tau", 6), ("q_tau", 6), ("e1", 3), ("e2", 3), ("e_v", 6)]
         if self.distributed:
             rec.append(("estimate", 9))
+        if self.n_act:
+            rec += [("u_cmd", self.n_act), ("u", self.n_act), ("saturated", self.n_act), ("force", 6),
+                    ("residual", 1)]
         self.record_fields = rec
         #: V3_jump_total and V3_jumps: the sum and the number of V3's jumps up to the sample
         self.record_scalars = ("V1", "V2", "V3") + METRICS + ("V3_jump_total", "V3_jumps")
@@ -188,6 +196,35 @@ class FleetStep:
         Q = sc.input.lazy_step(Tau, Q_prev, Delta, U_min, Band)
         return ca.Function("actuation", [Tau, Q_prev, Wf, Peak, Sw, Delta, U_min, Band],
                            post(Tau, Q, Q_prev, Wf, Peak, Sw))
+
+    def _actuators(self, X, Q, Wf, zd):
+        """The actuator layer of every agent (`auvsym.actuation`): each
+        vehicle's ``actuator_step`` mapped over its agents, then the applied
+        force (`auvsym.closed_loop.applied_force`, the force noise `Wf` and
+        the disturbance added) and the saturation counters. Returns the
+        pieces of the next state (``act``, ``sat_count``, ``sat_run``,
+        ``sat_longest``, ``residual_max``, ``unconverged``), of ``u``
+        (``u_cmd``, ``u_act``, ``saturated``, ``residual``) and ``force`` (6, n)."""
+        n, M, D = self.n, self.n_act, self.dynamics_slices
+        agents = lambda name: ca.reshape(zd[D[name]], M, n)  # noqa: E731
+        F, U_cmd, U, Res, Sat, Conv = self._group_apply(
+            lambda v: self.layers[v.digest].step_function(self.dt, M), [X[6:12, :], Q, agents("act")])
+        f, wf = ca.SX.sym("f", 6), ca.SX.sym("wf", 6)
+        applied = ca.Function("agent_applied_force", [f, wf], [applied_force(f, wf, self.scenario.disturbance)])
+        sat, count, run, longest = (ca.SX.sym(v, M) for v in ("sat", "count", "run", "longest"))
+        res, res_max, conv, bad = (ca.SX.sym(v) for v in ("res", "res_max", "conv", "bad"))
+        run_next = (run + 1) * sat
+        counters = ca.Function("actuator_counters", [sat, count, run, longest, res, res_max, conv, bad],
+                               [count + sat, run_next, ca.fmax(longest, run_next), ca.fmax(res_max, res),
+                                bad + (1 - conv)]).map(n, "serial")
+        count, run, longest, res_max, bad = counters(Sat, agents("sat_count"), agents("sat_run"),
+                                                     agents("sat_longest"), Res,
+                                                     ca.reshape(zd[D["residual_max"]], 1, n), Conv,
+                                                     ca.reshape(zd[D["unconverged"]], 1, n))
+        out = {"force": applied.map(n, "serial")(F, Wf), "act": U, "sat_count": count, "sat_run": run,
+               "sat_longest": longest, "residual_max": res_max, "unconverged": bad,
+               "u_cmd": U_cmd, "u_act": U, "saturated": Sat, "residual": Res}
+        return {k: (v if k == "force" else ca.vec(v)) for k, v in out.items()}
 
     def _agent_plant(self, vehicle):
         """One agent's plant over one period: ``plant(x_i, force_i) -> x_i_next``."""
@@ -249,17 +286,22 @@ class FleetStep:
         Force, Q, Peak, Sw = self._actuation().map(n, "serial")(Tau, six(zd[D["q"]]), six(w[0:6 * n]),
                                                                 six(zd[D["tau_peak"]]), six(zd[D["switches"]]),
                                                                 gains[GAIN["delta"]], gains[GAIN["tau_min"]], band)
+        act = self._actuators(X, Q, six(w[0:6 * n]), zd) if self.n_act else {}
+        Force = act.get("force", Force)
         X_next = self._plant_all(X, Force)
         e1 = ca.SX.sym("e1", 3)
         # |e1_i| as the record's `_agent_norms` forms it (the same expression, the same bits)
         e1_norm = ca.Function("agent_e1_norm", [e1], [ca.norm_2(e1)]).map(n, "serial")(E1)
         flag = ca.mmax(self._sanity().map(n, "serial")(X, ca.vertcat(Tau, Ev), e1_norm))
         zd_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, k + 1, ca.vec(Peak), ca.vec(Sw),
-                             _first_flag(zd[D["bad"]], k, flag), zd[D["params"]])
+                             _first_flag(zd[D["bad"]], k, flag), zd[D["params"]],
+                             *[act[name] for name in ("act", "sat_count", "sat_run", "sat_longest", "residual_max",
+                                                      "unconverged") if self.n_act])
         u = {"k": k, "x": ca.vec(X), "q_prev": zd[D["q"]], "c": ca.vec(C),
              "refs": ca.vec(refs) if self.distributed else ca.MX(0, 1),
              "force": ca.vec(Force), "tau": ca.vec(Tau), "q": ca.vec(Q), "sent": ca.vec(sent), "e_v": ca.vec(Ev),
-             "gains": gains}
+             "gains": gains, **{name: act.get(name, ca.MX(0, 1)) for name in ("u_cmd", "u_act", "saturated",
+                                                                              "residual")}}
         return ca.Function("fleet_dynamics", [zd, w], [zd_next, ca.vertcat(*[u[name] for name in self.u_slices])],
                            ["zd", "w"], ["zd_next", "u"])
 
@@ -288,7 +330,10 @@ class FleetStep:
                                                 scalars["values"][0] + scalars["values"][1], u[U["gains"]])
         zr_next = ca.vertcat(scalars["ss"], counters)
         parts = {"eta": X[0:6, :], "nu": X[6:12, :], "tau": Tau, "q_tau": Q, "e1": E1, "e2": E2, "e_v": Ev,
-                 "estimate": refs}
+                 "estimate": refs, "force": Force, "residual": u[U["residual"]]}
+        if self.n_act:
+            parts.update({name: ca.reshape(u[U[key]], self.n_act, n) for name, key in
+                          (("u_cmd", "u_cmd"), ("u", "u_act"), ("saturated", "saturated"))})
         record = ca.vertcat(t, *[ca.vec(parts[name]) for name, _ in self.record_fields], scalars["values"], extra)
         return (ca.Function("fleet_record", [zr, u], [zr_next, record], ["zr", "u"], ["zr_next", "record"]),
                 ca.Function("fleet_record_state", [zr, u], [zr_next], ["zr", "u"], ["zr_next"]))

@@ -30,7 +30,7 @@ from .validation import REQUIRED, TableReader, check_name
 from .vehicle import load_vehicle, resolve_vehicle
 
 __all__ = ["check_horizon", "Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
-           "ObserverSettings", "SimulationSettings", "Disturbance", "Scenario",
+           "ObserverSettings", "SimulationSettings", "Disturbance", "ActuationSettings", "ACTUATION_MODELS", "Scenario",
            "load_scenario", "builtin_scenarios", "scenario_to_toml", "validated", "INTEGRATORS"]
 
 _DATA = Path(__file__).parent / "data" / "scenarios"
@@ -96,6 +96,30 @@ class Disturbance:
         return float(np.linalg.norm(self.force) + np.linalg.norm(self.noise_bound))
 
 
+#: The values of ``[actuation] model`` (SPEC section 13).
+ACTUATION_MODELS = ("ideal", "vehicle")
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuationSettings:
+    """How the commanded force reaches the plant (SPEC section 13).
+
+    ``ideal`` is the paper's assumption (eq. (3)): the quantized command
+    ``q(tau)`` is the applied generalized force, whatever its size.
+    ``vehicle`` flies each vehicle's actuators (`auvsym.actuation`):
+    allocation within their limits, their lag, and the force they apply.
+    """
+
+    model: str = "ideal"  #: one of `ACTUATION_MODELS`
+    weights: tuple = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)  #: diagonal of the allocation's W (surge ... yaw)
+    eps: float = 1e-6  #: the allocation's regularization eps_u (`auvsym.allocation.DEFAULT_EPS`)
+
+    @property
+    def ideal(self):
+        """Whether the paper's ideal actuation is assumed (no actuator limits)."""
+        return self.model == "ideal"
+
+
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     """A validated, immutable scenario."""
@@ -111,6 +135,7 @@ class Scenario:
     observer: ObserverSettings
     simulation: SimulationSettings
     disturbance: Disturbance | None
+    actuation: ActuationSettings = ActuationSettings()
     source: str = dataclasses.field(default="<memory>", compare=False)
 
     @property
@@ -212,6 +237,8 @@ class Scenario:
                           "attitude": list(self.reference.attitude)},
             "observer": dataclasses.asdict(self.observer),
             "simulation": dataclasses.asdict(self.simulation),
+            "actuation": {"model": self.actuation.model, "weights": list(self.actuation.weights),
+                          "eps": self.actuation.eps},
         }
         if self.disturbance is not None:
             dist = dataclasses.asdict(self.disturbance)
@@ -228,6 +255,8 @@ class Scenario:
         d = self.to_dict()
         for agent, a in zip(d["agent"], self.agents):
             agent["vehicle"] = a.model.digest
+        if self.actuation == ActuationSettings():  # the paper's: the digests of scenarios without the table stay
+            del d["actuation"]
         return content_digest(d)
 
     @property
@@ -324,10 +353,11 @@ def _build(r, base_dir, default_name, models=None):
     sim, reference = _simulation(r)
     obs = _observer(r, agents)
     dist = _disturbance(r)
+    actuation = _actuation(r, agents)
     r.finish()
     return Scenario(name=name, description=description, agents=tuple(agents), graph=graph,
                     gains=gains, measurement=meas, input=inp, reference=reference,
-                    observer=obs, simulation=sim, disturbance=dist, source=r.src)
+                    observer=obs, simulation=sim, disturbance=dist, actuation=actuation, source=r.src)
 
 
 def _agents(r, base_dir, models):
@@ -409,6 +439,29 @@ def _disturbance(r):
                        seed=dt_.integer("seed", 1))
     dt_.finish()
     return dist
+
+
+def _actuation(r, agents):
+    """The optional [actuation] table (SPEC section 13); ``model = "vehicle"``
+    needs every agent's vehicle to have actuators or a ``[limits]`` box."""
+    if not r.has("actuation"):
+        return ActuationSettings()
+    at = r.table("actuation")
+    default = ActuationSettings()
+    settings = ActuationSettings(
+        model=at.string("model", default.model, choices=ACTUATION_MODELS),
+        weights=at.vector("weights", 6, list(default.weights), nonneg=True),
+        eps=at.number("eps", default.eps, check=_positive, reason="must be positive"))
+    if any(w <= 0 for w in settings.weights):
+        raise at.error("weights", list(settings.weights), "must be positive")
+    if not settings.ideal:
+        for k, agent in enumerate(agents):
+            if not agent.model.flown_actuators:
+                raise at.error("model", settings.model,
+                               f"agent {k + 1}'s vehicle {agent.vehicle!r} has no [[actuator]] tables and no "
+                               "[limits] box to fly")
+    at.finish()
+    return settings
 
 
 def _agent(a, base_dir, vehicles, model=None):
@@ -532,7 +585,7 @@ def scenario_to_toml(scenario):
         lines.append(f"[quantizer.{sub}]")
         lines += [f"{k} = {_toml(v)}" for k, v in d["quantizer"][sub].items()]
         lines.append("")
-    for section in ("reference", "observer", "simulation", "disturbance"):
+    for section in ("reference", "observer", "simulation", "disturbance", "actuation"):
         if section in d:
             lines.append(f"[{section}]")
             lines += [f"{k} = {_toml(v)}" for k, v in d[section].items()]

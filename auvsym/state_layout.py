@@ -37,7 +37,8 @@ PARAMS_BAND = len(PARAMS) - len(HYSTERESIS_CONSTANTS)
 
 #: The state slices of the motion (`auvsym.fleet_step.FleetStep._dynamics`);
 #: the others, which nothing in the motion reads, are the record's.
-DYNAMICS = ("x", "q", "obs", "k", "tau_peak", "switches", "bad", "params")
+DYNAMICS = ("x", "q", "obs", "k", "tau_peak", "switches", "bad", "params", "act", "sat_count", "sat_run",
+            "sat_longest", "residual_max", "unconverged")
 
 
 def layout(sizes):
@@ -71,14 +72,23 @@ class StateLayout:
         quantizer, else 0).
     distributed : bool
         Whether the controllers get the distributed observers' estimates.
+    actuators : int
+        Actuator entries per agent (`auvsym.actuation.padded_size`; 0 under
+        the paper's ideal actuation): the actuators' states ``act``, their
+        saturation counters (steps saturated, the current and the longest
+        saturated run), the largest allocation residual and the count of
+        allocations that did not converge, per agent.
     """
 
-    def __init__(self, n, n_obs, n_edges, links, distributed):
+    def __init__(self, n, n_obs, n_edges, links, distributed, actuators=0):
         # z = [x (12n), q (6n), obs, k, tau_peak (6n), switches (6n), ss maxima (5), first step out of
         # bounds (-1: none), the numbers of `PARAMS` (carried unchanged), then the load counters
         # (`auvsym.channel_load`) and the accounting of V3's jumps (`auvsym.lyapunov_jumps`)]
         sizes = [("x", 12 * n), ("q", 6 * n), ("obs", n_obs), ("k", 1), ("tau_peak", 6 * n),
                  ("switches", 6 * n), ("ss", len(METRICS)), ("bad", 1), ("params", len(PARAMS)),
+                 ("act", actuators * n), ("sat_count", actuators * n), ("sat_run", actuators * n),
+                 ("sat_longest", actuators * n), ("residual_max", n if actuators else 0),
+                 ("unconverged", n if actuators else 0),
                  ("msg_prev", 3 * links), ("msg_count", links), ("msg_min", links), ("msg_max", links),
                  ("tau_prev", 6 * n), ("tau_changes", 6 * n), ("sw_last", 6 * n), ("sw_longest", 6 * n),
                  ("c_prev", 3 * n), ("refs_prev", 9 * n if distributed else 0), ("force_prev", 6 * n),
@@ -93,7 +103,9 @@ class StateLayout:
         #: what the record reads of a step, in order (the dynamics' output u)
         self.u_slices = layout([("k", 1), ("x", 12 * n), ("q_prev", 6 * n), ("c", 3 * n),
                                 ("refs", 9 * n if distributed else 0), ("force", 6 * n), ("tau", 6 * n),
-                                ("q", 6 * n), ("sent", 3 * n_edges), ("e_v", 6 * n), ("gains", len(GAINS))])
+                                ("q", 6 * n), ("sent", 3 * n_edges), ("e_v", 6 * n), ("gains", len(GAINS)),
+                                ("u_cmd", actuators * n), ("u_act", actuators * n),
+                                ("saturated", actuators * n), ("residual", n if actuators else 0)])
         self.nu = sum(sl.stop - sl.start for sl in self.u_slices.values())
 
     def dynamics_state(self, z):

@@ -12,7 +12,8 @@ from . import channel_load, lyapunov_jumps
 from .quantizers import hysteresis_levels
 
 __all__ = ["METRICS", "ACCUMULATORS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary", "formation_error",
-           "convergence_time", "steady_state_window", "steady_state_start", "BAND", "STEADY_STATE_FROM"]
+           "convergence_time", "steady_state_window", "steady_state_start", "BAND", "STEADY_STATE_FROM",
+           "actuators_section", "describe_actuators", "IDEAL_NOTE"]
 
 #: The paper's position band (section 4): "less than 0.05 m".
 BAND = 0.05
@@ -28,7 +29,11 @@ METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
 
 #: The step's state slices a summary is built from (`auvsym.fleet_step.FleetStep.slices`).
 ACCUMULATORS = ("tau_peak", "switches", "ss", "msg_count", "msg_min", "msg_max", "tau_changes", "sw_last",
-                "sw_longest", "v3")
+                "sw_longest", "v3", "sat_count", "sat_longest", "residual_max", "unconverged")
+
+#: What the summary says of the paper's ideal actuation.
+IDEAL_NOTE = ("ideal actuation, the paper's assumption (eq. (3)): q(tau) is applied as the generalized force, "
+              "without actuator limits")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +96,9 @@ class Summary:
     actuation: dict | None = None
     #: V3's jumps against its flow (`auvsym.lyapunov_jumps.section`)
     v3_jumps: dict | None = None
+    #: the actuators (`actuators_section`): the model, and under ``vehicle`` per agent
+    #: and actuator the time saturated and the allocation's residual
+    actuators: dict | None = None
 
     def to_dict(self):
         """Plain data in the layout of ``summary.json``."""
@@ -98,7 +106,7 @@ class Summary:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name in ("diverged", "files", "controller_file", "communication", "actuation",
-                          "v3_jumps") and value is None:
+                          "v3_jumps", "actuators") and value is None:
                 continue
             if dataclasses.is_dataclass(value):
                 value = dataclasses.asdict(value)
@@ -202,7 +210,49 @@ def _sections(scenario, step, acc, steps):
     shape = lambda name: acc[name].reshape(n, 6)  # noqa: E731
     act = channel_load.actuation(shape("switches"), shape("tau_changes"), shape("sw_last"), shape("sw_longest"), steps,
                          step.dt, scenario.input.quantized)
-    return {"communication": comm, "actuation": act, "v3_jumps": lyapunov_jumps.section(acc["v3"])}
+    return {"communication": comm, "actuation": act, "v3_jumps": lyapunov_jumps.section(acc["v3"]),
+            "actuators": actuators_section(scenario, step, acc, steps)}
+
+
+def actuators_section(scenario, step, acc, steps):
+    """The ``actuators`` section of ``summary.json``: the actuation model and,
+    under ``vehicle`` (`auvsym.actuation`), per agent its vehicle, the
+    largest allocation residual ``|B u - q(tau)|`` (N), the steps whose
+    allocation did not converge, and per actuator the fraction of steps it
+    was commanded at a limit and the longest such run (s)."""
+    if scenario.actuation.ideal:
+        return {"model": "ideal", "note": IDEAL_NOTE}
+    M, n = step.n_act, scenario.n
+    count, longest = acc["sat_count"].reshape(n, M), acc["sat_longest"].reshape(n, M)
+    agents = []
+    for i, agent in enumerate(scenario.agents):
+        layer = step.layers[agent.model.digest]
+        agents.append({
+            "agent": i + 1, "vehicle": agent.model.label,
+            "residual_max": float(acc["residual_max"][i]), "unconverged_steps": int(acc["unconverged"][i]),
+            "actuators": [{"name": a.name, "type": a.kind,
+                           "saturated_fraction": float(count[i, k]) / steps if steps else 0.0,
+                           "longest_saturated_s": float(longest[i, k]) * step.dt}
+                          for k, a in enumerate(layer.actuators)]})
+    return {"model": "vehicle", "weights": list(scenario.actuation.weights), "eps": scenario.actuation.eps,
+            "agents": agents}
+
+
+def describe_actuators(section):
+    """The ``actuators`` section in a few lines of text (``auvsym simulate``, the report)."""
+    if section is None:
+        return []
+    if section["model"] == "ideal":
+        return [f"actuators: {section['note']}"]
+    lines = []
+    for agent in section["agents"]:
+        sat = [a for a in agent["actuators"] if a["saturated_fraction"] > 0]
+        worst = ", ".join(f"{a['name']} {100 * a['saturated_fraction']:.3g} % (longest {a['longest_saturated_s']:.3g} s)"
+                          for a in sat) or "none saturated"
+        conv = "" if not agent["unconverged_steps"] else f"; {agent['unconverged_steps']} allocations did not converge"
+        lines.append(f"actuators of agent {agent['agent']} ({agent['vehicle']}): {worst}; allocation residual "
+                     f"|B u - q(tau)| <= {agent['residual_max']:.3g} N{conv}")
+    return lines
 
 
 def formation_error(e1):

@@ -25,7 +25,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .actuators import effectiveness, read_actuators
+from .actuators import effectiveness, read_actuators, surrogate, to_data
 from .errors import VehicleError
 from .files import digest as content_digest
 from .files import read_input
@@ -72,11 +72,10 @@ class Vehicle:
     linear_damping: tuple  #: diag of D_L
     quadratic_damping: tuple  #: d_Q, ``D = D_L + diag(d_Q |nu|)``
     limits: VehicleLimits | None = None
-    #: The vehicle file's actuators (`auvsym.actuators`), in file order. Not
-    #: yet part of `digest` or of equality: nothing computed uses them (the
-    #: closed loop applies the paper's ideal actuation), so they cannot
-    #: change a result, a cache key or an output.
-    actuators: tuple = dataclasses.field(default=(), compare=False)
+    #: The vehicle file's actuators (`auvsym.actuators`), in file order; part
+    #: of `digest` and of equality (a scenario's ``[actuation] model =
+    #: "vehicle"`` flies them).
+    actuators: tuple = ()
     source: str = dataclasses.field(default="<memory>", compare=False)
 
     @functools.cached_property
@@ -85,7 +84,20 @@ class Vehicle:
         caches, verification and reports."""
         numbers = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.compare}
         numbers["limits"] = dataclasses.asdict(self.limits) if self.limits else None
+        if self.actuators:  # absent when empty: the digests of vehicles without actuators stay as they were
+            numbers["actuators"] = [to_data(a) for a in self.actuators]
+        else:
+            numbers.pop("actuators")
         return content_digest(numbers)
+
+    @functools.cached_property
+    def flown_actuators(self):
+        """What ``[actuation] model = "vehicle"`` flies: the file's actuators,
+        else the generalized-force surrogate of its ``[limits]`` box
+        (`auvsym.actuators.surrogate`), else ``()`` (it cannot be flown)."""
+        if self.actuators:
+            return self.actuators
+        return surrogate(self.limits) if self.limits else ()
 
     @property
     def label(self):

@@ -3,6 +3,7 @@ independent transcription of Fossen's formulas, ``B(nu)`` against finite
 differences and a closed form, its rank, and the vehicle file's
 ``[[actuator]]`` validation."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 
 from auvsym.actuators import actuation_rank, effectiveness_function
 from auvsym.errors import VehicleError
+from auvsym.files import digest as content_digest
 from auvsym.vehicle import load_vehicle
 
 # ----- independent oracle: Fossen's remus100.py, written out in NumPy --------
@@ -233,11 +235,19 @@ def test_a_nearly_unit_direction_is_normalized(tmp_path):
     assert t.direction == (1.0, 0.0, 0.0) and t.rate_limit == 200.0
 
 
-def test_actuators_do_not_change_the_digest(tmp_path, eight_thrusters):
-    """Nothing uses the actuators yet, so they are not part of the vehicle's identity."""
+def test_actuators_are_part_of_the_vehicles_identity(tmp_path, eight_thrusters):
+    """The vehicle model flies them: another thruster limit is another vehicle,
+    and a hull without actuators keeps the digest it had before actuators existed."""
     path = tmp_path / "bare.toml"
     path.write_text(HULL)
-    assert load_vehicle(str(path)).digest == eight_thrusters.digest
+    bare = load_vehicle(str(path))
+    assert bare.digest != eight_thrusters.digest and bare != eight_thrusters
+    other = dataclasses.replace(eight_thrusters, actuators=(
+        dataclasses.replace(eight_thrusters.actuators[0], thrust=(-40.0, 51.0)),) + eight_thrusters.actuators[1:])
+    assert other.digest != eight_thrusters.digest and other != eight_thrusters
+    numbers = {f.name: getattr(bare, f.name) for f in dataclasses.fields(bare) if f.compare and f.name != "actuators"}
+    numbers["limits"] = None
+    assert bare.digest == content_digest(numbers)
 
 
 # ----- validation: each bad value names the file, the key and the value ----------
