@@ -12,7 +12,7 @@ from auvsym.budget import LONG_RUN_S, estimate_verification
 from auvsym.closed_loop import FleetClosedLoop
 from auvsym.run_plan import DEFAULTS
 
-from . import control_claims, properties, quantizer_claims
+from . import actuation_claims, control_claims, properties, quantizer_claims
 from .falsify import FALSIFY_STARTS
 from .lyapunov import FleetLyapunov, lyapunov_samples, lyapunov_verdicts
 from .observer_bound import observer_checks
@@ -24,16 +24,20 @@ __all__ = ["Ledger", "verify", "CHECK_IDS"]
 #: Check ids in ledger order (SPEC section 9).
 CHECK_IDS = ("P1", "P2-printed", "P2", "P3", "eq8-printed", "log-sector", "lemma1", "eq45",
              "eq28", "eq28-literal", "tau-unique", "tau-residual", "eq30", "eq34", "eq54",
-             "eq54-repaired", "eq66-printed", "eq66", "eq73", "node-V", "remark4", "sampling-period")
+             "eq54-repaired", "eq66-printed", "eq66", "eq73", "node-V", "remark4", "sampling-period",
+             "full-actuation", "certified-region", "certified-start")
 
 
 #: The checks that decide admissibility, hence the exit code (SPEC section
 #: 12): eq. (28) with lambda_2, delta uniqueness, sampled-data stability at
 #: dt, P1 and P3 for every vehicle, and Theorem 1's conclusion eq. (54) under
-#: sampling and falsification. The others (the proof's intermediate steps,
-#: the printed slips, the quantizer lemmas, remarks) are findings: shown,
-#: not counted.
-ADMISSIBILITY = ("eq28", "tau-unique", "sampling-period", "P1", "P3", "eq54")
+#: sampling and falsification; under ``[actuation] model = "vehicle"`` (SPEC
+#: section 13) also full actuation and an initial state inside the certified
+#: region (under the paper's ideal actuation these three are n/a, which
+#: never blocks). The others (the proof's intermediate steps, the printed
+#: slips, the quantizer lemmas, remarks) are findings: shown, not counted.
+ADMISSIBILITY = ("eq28", "tau-unique", "sampling-period", "P1", "P3", "eq54", "full-actuation",
+                 "certified-region", "certified-start")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,6 +259,11 @@ def verify(scenario, samples=DEFAULTS.samples, seed=0, tau_max=None, progress=No
         source = "given"
     checks += [quantizer_claims.check_remark4(scenario, tau_max, source),
                check_sampling_period(scenario, per_agent)]
+    checks.append(actuation_claims.check_full_actuation(scenario))
+    if not scenario.actuation.ideal:
+        say("certified-region")
+    checks += actuation_claims.check_certified_region(scenario, th, {c.id: c for c in checks},
+                                                      _rng(seed, "certified-region"), samples, falsify, per_agent)
     order = {cid: k for k, cid in enumerate(CHECK_IDS)}
     checks.sort(key=lambda c: order[c.id])
     return Ledger(scenario=scenario, theorem=th, checks=tuple(checks), samples=samples, seed=seed,

@@ -1,0 +1,303 @@
+"""Actuation in the loop (SPEC section 13): the scenario key, the actuator
+layer in the simulation (against a NumPy transcription of the allocation,
+lag and force, with scipy's ``lsq_linear`` as the allocation's oracle), the
+run's records, and the ledger's full-actuation and certified-region."""
+
+import json
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from auvsym.actuation import ActuatorLayer
+from auvsym.actuators import Fin, Propeller, effectiveness
+from auvsym.cli import main
+from auvsym.errors import ScenarioError
+from auvsym.scenario import load_scenario
+from auvsym.simulation import simulate
+from auvsym.verification.actuation_claims import CertifiedRegion, check_certified_region, check_full_actuation
+from auvsym.verification.ledger import verify
+
+BLUEROV = "bluerov2-formation"
+DATA = Path(__file__).resolve().parents[1] / "auvsym" / "data"
+
+
+def _builtin(kind, name):
+    return (DATA / kind / f"{name}.toml").read_text()
+
+
+@pytest.fixture(scope="module")
+def brov_formation():
+    return load_scenario(BLUEROV)
+
+
+def _with_actuation(tmp_path, base, extra):
+    text = _builtin("scenarios", base)
+    path = tmp_path / "s.toml"
+    path.write_text(text + "\n" + extra)
+    return path
+
+
+# ----- the scenario key ----------------------------------------------------------
+
+def test_the_paper_scenarios_keep_the_papers_ideal_actuation():
+    for name in ("paper", "paper-admissible"):
+        assert load_scenario(name).actuation.ideal
+
+
+@pytest.mark.parametrize("table, key, value", [
+    ('[actuation]\nmodel = "real"\n', "actuation.model", "real"),
+    ('[actuation]\nmodel = "vehicle"\neps = 0\n', "actuation.eps", "0"),
+    ('[actuation]\nmodel = "vehicle"\nweights = [1, 1, 1, 0, 1, 1]\n', "actuation.weights", "0"),
+    ('[actuation]\nmodel = "vehicle"\ngain = 2\n', "actuation.gain", "2"),
+])
+def test_a_bad_actuation_table_names_the_key_and_the_value(tmp_path, table, key, value):
+    path = _with_actuation(tmp_path, "paper", table)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(str(path))
+    text = str(err.value)
+    assert key in text and value in text and str(path) in text
+
+
+def test_a_vehicle_without_actuators_or_limits_cannot_be_flown(tmp_path):
+    hull = (tmp_path / "bare.toml")
+    text = _builtin("vehicles", "remus100")
+    hull.write_text(text.split("[limits]")[0])  # remus100's hull: no [limits], no [[actuator]]
+    scen = tmp_path / "s.toml"
+    scen.write_text(_builtin("scenarios", "paper").replace('vehicle = "remus100"', 'vehicle = "bare.toml"')
+                    + '\n[actuation]\nmodel = "vehicle"\n')
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(str(scen))
+    assert "actuation.model" in str(err.value) and "no [[actuator]] tables and no [limits]" in str(err.value)
+
+
+# ----- the actuator layer against a NumPy transcription ---------------------------------
+
+def _numpy_step(layer, nu, q, u_prev, dt):
+    """Allocation (scipy's lsq_linear on the stacked regularized problem),
+    lag, rate limit, clipping and force, written out independently."""
+    B = np.array(effectiveness(layer.actuators, nu), dtype=float)
+    lo = np.array([float(ca.DM(a.command_range(nu)[0])) for a in layer.actuators])
+    hi = np.array([float(ca.DM(a.command_range(nu)[1])) for a in layer.actuators])
+    W = np.diag(layer.weights)
+    A = np.vstack([W @ B, np.sqrt(layer.eps) * np.eye(layer.m)])
+    u_cmd = lsq_linear(A, np.r_[W @ q, np.zeros(layer.m)], bounds=(lo, hi), tol=1e-14, lsmr_tol=1e-14,
+                       method="bvls").x
+    T = np.array([a.time_constant for a in layer.actuators])
+    u = u_prev + (1 - np.exp(-dt / T)) * (u_cmd - u_prev)
+    u = np.clip(u, lo, hi)
+    drag = np.zeros(6)
+    U = np.hypot
+    for k, a in enumerate(layer.actuators):
+        if isinstance(a, Fin):  # Fossen: -1/2 rho U^2 A C_L delta^2 in surge
+            v = float(np.dot(a.direction, nu[0:3]))
+            drag[0] -= 0.5 * a.density * U(nu[0], v) ** 2 * a.area * a.lift_coefficient * u[k] ** 2
+    return u_cmd, u, B @ u + drag
+
+
+@pytest.mark.parametrize("vehicle, nu", [("bluerov2-heavy", np.zeros(6)), ("bluerov2-heavy", [0.3, -0.1, 0.05, 0, 0, 0.1]),
+                                         ("remus100", [2.5, 0.1, -0.05, 0, 0, 0]), ("remus100", [1.0, 0, 0, 0, 0, 0])])
+@pytest.mark.parametrize("q", [[20.0, -15.0, 10.0, 2.0, -1.0, 3.0], [400.0, 300.0, -250.0, 50.0, 40.0, -30.0]])
+def test_the_actuator_step_is_allocation_lag_and_force_as_written_out(vehicle, nu, q):
+    scen = load_scenario("paper")
+    model = load_scenario(BLUEROV).agents[0].model if vehicle == "bluerov2-heavy" else scen.agents[0].model
+    layer = ActuatorLayer(model, scen.actuation)
+    nu, q = np.asarray(nu, dtype=float), np.asarray(q, dtype=float)
+    rng = np.random.default_rng(3)
+    lo, hi = (np.array(v, dtype=float).reshape(-1) for v in layer.ranges(ca.DM(nu)))
+    u_prev = lo + (hi - lo) * rng.random(layer.m)
+    dt = 0.01
+    f = layer.step_function(dt, layer.m + 2)
+    force, u_cmd, u, residual, saturated, converged = (np.array(v, dtype=float).reshape(-1)
+                                                       for v in f(nu, q, np.r_[u_prev, 0, 0]))
+    ref_cmd, ref_u, ref_force = _numpy_step(layer, nu, q, u_prev, dt)
+    scale = np.abs(hi - lo).max()
+    assert converged == 1
+    assert np.abs(u_cmd[:layer.m] - ref_cmd).max() <= 1e-8 * scale
+    assert np.abs(u[:layer.m] - ref_u).max() <= 1e-8 * scale
+    assert np.abs(force - ref_force).max() <= 1e-7 * (1 + np.abs(ref_force).max())
+    assert np.all(u[layer.m:] == 0) and np.all(u_cmd[layer.m:] == 0)
+    B = np.array(effectiveness(layer.actuators, nu), dtype=float)
+    assert residual == pytest.approx(np.linalg.norm(B @ u_cmd[:layer.m] - q), rel=1e-9, abs=1e-12)
+    at_limit = (u_cmd[:layer.m] <= lo) | (u_cmd[:layer.m] >= hi)
+    assert np.array_equal(saturated[:layer.m].astype(bool), at_limit)
+
+
+def test_a_rate_limit_bounds_the_change_per_period():
+    from auvsym.actuators import Thruster
+    import dataclasses
+    model = load_scenario(BLUEROV).agents[0].model
+    limited = dataclasses.replace(model, actuators=tuple(dataclasses.replace(a, rate_limit=100.0)
+                                                        for a in model.actuators))
+    layer = ActuatorLayer(limited, load_scenario("paper").actuation)
+    f = layer.step_function(0.01, layer.m)
+    u = np.array(f(np.zeros(6), [200, 0, 0, 0, 0, 0], np.zeros(layer.m))[2]).reshape(-1)
+    assert np.abs(u).max() == pytest.approx(1.0)  # 100 N/s over 0.01 s
+    assert isinstance(limited.actuators[0], Thruster)
+
+
+# ----- in the loop ---------------------------------------------------------------------
+
+def _limits_along(model, nu):
+    """(N, m) lower and upper limits of the vehicle's actuators at each velocity of `nu` (N, 6)."""
+    lo = np.zeros((len(nu), len(model.flown_actuators)))
+    hi = np.zeros_like(lo)
+    for k, a in enumerate(model.flown_actuators):
+        for j, v in enumerate(nu):
+            r = a.command_range(ca.DM(v))
+            lo[j, k], hi[j, k] = float(ca.DM(r[0])), float(ca.DM(r[1]))
+    return lo, hi
+
+
+@pytest.fixture(scope="module")
+def remus_vehicle_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("remus") / "s.toml"
+    path.write_text(_builtin("scenarios", "paper-admissible").replace(
+        'name = "paper-admissible"', 'name = "remus-vehicle"') + '\n[actuation]\nmodel = "vehicle"\n')
+    sc = load_scenario(str(path))
+    return sc, simulate(sc, duration=0.5, dt=1e-3, save_every=1)
+
+
+def test_no_actuator_ever_exceeds_its_limit_on_the_trajectory(remus_vehicle_run):
+    sc, res = remus_vehicle_run
+    d = res.data
+    for i, agent in enumerate(sc.agents):
+        lo, hi = _limits_along(agent.model, d["nu"][:, i, :])
+        m = lo.shape[1]
+        for key in ("u_cmd", "u"):
+            assert np.all(d[key][:, i, :m] >= lo - 1e-12) and np.all(d[key][:, i, :m] <= hi + 1e-12), key
+    # the paper's law asks for far more than REMUS 100 has: its actuators saturate, and the summary says so
+    agents = res.summary.actuators["agents"]
+    assert all(a["saturated_fraction"] > 0.5 for ag in agents for a in ag["actuators"])
+    assert np.array_equal(d["saturated"][:, :, :3].astype(bool),
+                          (d["u_cmd"][:, :, :3] <= np.stack([_limits_along(a.model, d["nu"][:, i])[0]
+                                                             for i, a in enumerate(sc.agents)], 1))
+                          | (d["u_cmd"][:, :, :3] >= np.stack([_limits_along(a.model, d["nu"][:, i])[1]
+                                                               for i, a in enumerate(sc.agents)], 1)))
+
+
+def test_the_applied_force_is_the_actuators_force_and_the_residual_what_they_miss(remus_vehicle_run):
+    sc, res = remus_vehicle_run
+    d = res.data
+    model = sc.agents[0].model
+    for j in (0, 100, 400):
+        nu, u = d["nu"][j, 0], d["u"][j, 0, :3]
+        B = np.array(effectiveness(model.flown_actuators, nu), dtype=float)
+        assert np.allclose(d["force"][j, 0], B @ u + _fin_drag(model, nu, u), rtol=1e-9, atol=1e-9)
+        residual = np.linalg.norm(B @ d["u_cmd"][j, 0, :3] - d["q_tau"][j, 0])
+        assert d["residual"][j, 0, 0] == pytest.approx(residual, rel=1e-9)
+    assert res.summary.actuators["agents"][0]["residual_max"] >= d["residual"][:, 0, 0].max() * (1 - 1e-12)
+
+
+def _fin_drag(model, nu, u):
+    out = np.zeros(6)
+    for k, a in enumerate(model.flown_actuators):
+        if isinstance(a, Fin):
+            v = float(np.dot(a.direction, nu[0:3]))
+            out[0] -= 0.5 * a.density * (nu[0] ** 2 + v ** 2) * a.area * a.lift_coefficient * u[k] ** 2
+        assert isinstance(a, (Fin, Propeller))
+    return out
+
+
+def test_a_lag_of_one_time_constant_reaches_63_percent_of_a_held_command(tmp_path):
+    """A thruster's state under a held command follows 1 - exp(-t/T) (closed form)."""
+    sc = load_scenario(BLUEROV)
+    layer = ActuatorLayer(sc.agents[0].model, sc.actuation)
+    T = layer.actuators[0].time_constant
+    dt = T / 50
+    f = layer.step_function(dt, layer.m)
+    u = np.zeros(layer.m)
+    q = [10.0, 0, 0, 0, 0, 0]
+    target = np.array(f(np.zeros(6), q, u)[1]).reshape(-1)
+    for _ in range(50):
+        u = np.array(f(np.zeros(6), q, u)[2]).reshape(-1)
+    assert np.allclose(u, target * (1 - np.exp(-1.0)), rtol=1e-12, atol=1e-12)
+
+
+def test_simulate_text_and_summary_name_the_actuation_model(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["simulate", "paper", "--duration", "0.002", "--controller", "casadi", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "actuators: ideal actuation, the paper's assumption" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["actuators"]["model"] == "ideal"
+
+
+# ----- the ledger --------------------------------------------------------------------
+
+def test_full_actuation_fails_on_remus100_and_holds_on_bluerov2(tmp_path, brov_formation):
+    path = _with_actuation(tmp_path, "paper", '[actuation]\nmodel = "vehicle"\n')
+    remus = check_full_actuation(load_scenario(str(path)))
+    assert remus.verdict == "fails" and "rank 1 at nu = [0.0, 0.0, 0.0" in remus.detail
+    assert remus.counterexample["singular_values"].size == 3
+    brov = check_full_actuation(brov_formation)
+    assert brov.verdict == "holds" and "rank 6" in brov.detail
+    sv = brov.counterexample["singular_values"]
+    B = np.array(effectiveness(brov_formation.agents[0].model.actuators, np.zeros(6)), dtype=float)
+    assert np.allclose(sv, np.linalg.svd(B, compute_uv=False), rtol=1e-12)
+
+
+def test_the_actuation_checks_do_not_apply_under_ideal_actuation():
+    sc = load_scenario("paper")
+    assert check_full_actuation(sc).verdict == "n/a"
+    assert [c.verdict for c in check_certified_region(sc, None, {}, None, 10, 1)] == ["n/a", "n/a"]
+
+
+@pytest.fixture(scope="module")
+def brov_ledger(brov_formation):
+    return verify(brov_formation, samples=4000, falsify=4)
+
+
+@pytest.mark.slow
+def test_the_bluerov2_formation_is_certified_and_starts_inside(brov_ledger):
+    region, start = brov_ledger["certified-region"], brov_ledger["certified-start"]
+    assert brov_ledger["full-actuation"].verdict == "holds"
+    assert region.verdict == "holds" and start.verdict == "holds", (region.detail, start.detail)
+    # the blocking checks are P3 only: the cited BlueROV2 has zero linear damping in sway, roll and yaw
+    assert [c.id for c in brov_ledger.blocking] == ["P3"]
+
+
+def _c_star(ledger):
+    return float(ledger["certified-region"].counterexample["c_star"])
+
+
+@pytest.mark.slow
+def test_states_inside_the_certified_region_are_realized_by_an_independent_allocation(brov_ledger, brov_formation):
+    """10^4 states with gauge <= c*: the law's command (each quantizer error at
+    a random point or a corner of its bound) allocated by scipy's lsq_linear
+    within the T200 limits leaves every thruster off its limits and the force exact."""
+    c_star = _c_star(brov_ledger)
+    region = CertifiedRegion(brov_formation)
+    pts = region.samples(np.random.default_rng(11), c_star, 10_000)
+    p = region.parts
+    layer = region.layers[brov_formation.agents[0].model.digest]
+    n = brov_formation.n
+    # tau_q of each agent as the check forms it, then allocated by scipy
+    tq = ca.Function("tq", [p["z"]], [p["tau_q"]]).map(len(pts), "thread", 2)
+    taus = np.array(tq(pts.T)).T.reshape(len(pts), n, 6)
+    B = np.array(layer.B(ca.DM.zeros(6)), dtype=float)
+    lo, hi = (np.array(v, dtype=float).reshape(-1) for v in layer.ranges(ca.DM.zeros(6)))
+    A = np.vstack([B, np.sqrt(layer.eps) * np.eye(layer.m)])
+    worst = np.inf
+    for k in range(0, len(pts), 97):  # lsq_linear is slow: every 97th sample, ~100 of them
+        for i in range(n):
+            u = lsq_linear(A, np.r_[taus[k, i], np.zeros(layer.m)], bounds=(lo, hi), method="bvls").x
+            worst = min(worst, np.min(hi - u), np.min(u - lo))
+    assert worst > 0
+    g, m = region.evaluate(pts)
+    assert np.all(g <= c_star * (1 + 1e-12)) and np.all(m.min(axis=1) > 0)
+
+
+@pytest.mark.slow
+def test_the_boundary_point_just_outside_c_star_saturates(brov_ledger, brov_formation):
+    region = CertifiedRegion(brov_formation)
+    z = np.array(brov_ledger["certified-region"].counterexample["z"], dtype=float)
+    c_star = _c_star(brov_ledger)
+    g0, _ = region.evaluate(z[None])
+    assert g0[0] == pytest.approx(c_star, rel=1e-9)
+    out = z.copy()
+    out[:12 * brov_formation.n] *= np.sqrt(1 + 1e-3)
+    g, m = region.evaluate(out[None])
+    assert g[0] == pytest.approx(c_star * (1 + 1e-3), rel=1e-9) and m.min() < 0
