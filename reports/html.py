@@ -97,6 +97,9 @@ def _scenario(r, figure_paths):
         ["reference", _e(f"position {sc['reference']['position']}, attitude {sc['reference']['attitude']}")],
         ["observer", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["observer"].items()))],
         ["simulation", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["simulation"].items()))],
+        ["actuation", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["actuation"].items())
+                         + ("; ideal: the paper's assumption, q(tau) applied without actuator limits"
+                            if sc["actuation"]["model"] == "ideal" else ""))],
     ] + ([["disturbance", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["disturbance"].items()))]]
          if "disturbance" in sc else [])))
     parts.append(_figure(r["figures"]["graph"], figure_paths))

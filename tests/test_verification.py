@@ -100,6 +100,7 @@ PINNED = {
     "tau-unique": "holds", "tau-residual": "holds", "eq30": "fails", "eq34": "holds", "eq54": "fails",
     "eq54-repaired": "n/a",
     "eq66-printed": "n/a", "eq66": "n/a", "eq73": "n/a", "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
+    "full-actuation": "n/a", "certified-region": "n/a", "certified-start": "n/a",  # the paper's ideal actuation
 }
 
 
@@ -204,7 +205,8 @@ def test_checks_that_do_not_apply_say_n_a_and_do_not_count(paper):
     sc = unquantized(paper).with_changes(gains=dataclasses.replace(paper.gains, k_e1=2.0))
     led = app.verify(sc, samples=300, falsify=0)
     na = {c.id for c in led.checks if c.verdict == "n/a"}
-    assert na == {"eq8-printed", "log-sector", "lemma1", "remark4", "eq73", "eq66-printed", "eq66"}
+    assert na == {"eq8-printed", "log-sector", "lemma1", "remark4", "eq73", "eq66-printed", "eq66", "full-actuation",
+                  "certified-region", "certified-start"}
     for cid in na:
         assert "not applicable" in led[cid].detail and led[cid].to_json()["verdict"] == "n/a"
     assert "n/a" in led.table()

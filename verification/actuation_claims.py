@@ -79,7 +79,8 @@ SMOOTH_ABS = 1e-9
 
 def _ideal(cid, claim):
     return CheckResult(cid, claim, "beyond", "numeric", True, 0, 0, float("nan"), None,
-                       "n/a: ideal actuation, the paper's assumption (a free 6-vector tau, eq. (3))", applies=False)
+                       "not applicable: ideal actuation, the paper's assumption (a free 6-vector tau, eq. (3)); "
+                       "with [actuation] model = \"vehicle\" the vehicles' actuators are checked", applies=False)
 
 
 def envelope(scenario):
