@@ -301,3 +301,14 @@ def test_the_boundary_point_just_outside_c_star_saturates(brov_ledger, brov_form
     out[:12 * brov_formation.n] *= np.sqrt(1 + 1e-3)
     g, m = region.evaluate(out[None])
     assert g[0] == pytest.approx(c_star * (1 + 1e-3), rel=1e-9) and m.min() < 0
+
+
+@pytest.mark.slow
+def test_the_bluerov2_formation_flies_its_whole_run_without_saturating(brov_formation):
+    res = simulate(brov_formation, save_every=20)
+    assert res.completed
+    assert np.all(res.data["saturated"] == 0)
+    for agent in res.summary.actuators["agents"]:
+        assert all(a["saturated_fraction"] == 0 for a in agent["actuators"]) and agent["unconverged_steps"] == 0
+    lo, hi = _limits_along(brov_formation.agents[0].model, np.zeros((1, 6)))
+    assert np.all(res.data["u_cmd"] > lo) and np.all(res.data["u_cmd"] < hi)
