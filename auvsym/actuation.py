@@ -19,7 +19,7 @@ and each agent:
    (`auvsym.actuators.extra_force`), held over the period, the actuator
    state being that at the period's end (a lag of at most one period).
 
-`ActuatorLayer` builds these as named CasADi SX Functions: ``actuator_step``
+`ActuatorLayer` builds these as named CasADi Functions: ``actuator_step``
 for the simulation (one agent, padded to a fleet-wide number of actuators)
 and ``allocation`` for the exported controller; and the unconstrained
 allocation ``u_free`` that `verification.actuation_claims` certifies
@@ -100,7 +100,8 @@ class ActuatorLayer:
         period `dt` (module docstring), the actuator vectors padded with
         zeros to `size` >= m entries (a fleet of several vehicles keeps one layout)."""
         m = self.m
-        nu, q, u_prev = ca.SX.sym("nu", 6), ca.SX.sym("q", 6), ca.SX.sym("u_prev", size)
+        # MX, so that the allocation's branch (`auvsym.allocation`) stays a branch
+        nu, q, u_prev = ca.MX.sym("nu", 6), ca.MX.sym("q", 6), ca.MX.sym("u_prev", size)
         lo, hi = self.ranges(nu)
         u_cmd, residual, saturated, converged = self._allocate(self.B(nu), q, lo, hi)
         a, r = self.lag(dt)
@@ -109,7 +110,7 @@ class ActuatorLayer:
         if np.isfinite(r).any():  # an infinite r clips nothing
             change = ca.fmin(ca.fmax(change, -ca.DM(r)), ca.DM(r))
         u = ca.fmin(ca.fmax(old + change, lo), hi)
-        pad = lambda v: ca.vertcat(v, ca.SX.zeros(size - m))  # noqa: E731
+        pad = lambda v: ca.vertcat(v, ca.MX.zeros(size - m))  # noqa: E731
         return ca.Function("actuator_step", [nu, q, u_prev],
                            [self.force(nu, u), pad(u_cmd), pad(u), residual, pad(saturated), converged],
                            ["nu", "q", "u_prev"], ["force", "u_cmd", "u", "residual", "saturated", "converged"])
@@ -120,9 +121,11 @@ class ActuatorLayer:
         ``tau_applied = B(nu) u`` the force the commands produce once the
         actuators have reached them (without the fins' drag, which the
         allocation does not model)."""
-        nu, tau_q = ca.SX.sym("nu", 6), ca.SX.sym("tau_q", 6)
+        nu, tau_q = ca.MX.sym("nu", 6), ca.MX.sym("tau_q", 6)
         u, residual, saturated, converged = self.allocate(nu, tau_q)
-        return ca.Function(name, [nu, tau_q], [u, self.B(nu) @ u, saturated, residual, converged],
+        # dense: the C API's structs hold every entry (a vehicle's B has structural zeros, e.g. REMUS's roll row)
+        outs = [ca.densify(v) for v in (u, self.B(nu) @ u, saturated, residual, converged)]
+        return ca.Function(name, [nu, tau_q], outs,
                            ["nu", "tau_q"], ["u", "tau_applied", "saturated", "residual", "converged"])
 
 

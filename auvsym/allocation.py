@@ -36,10 +36,17 @@ but on an 8 x 8 problem of this form (``B`` of standard normal entries,
 ``eps = 1e-6``, limits ``[-5, 8]``) it reported
 "Converged" at a point 3.6 outside the box (primal infeasibility 3.6, 6.7
 from the true minimizer); the method here is tested against
-``scipy.optimize.lsq_linear`` instead (tests/test_allocation.py). Being SX,
-its generated C is straight-line arithmetic with ``fmin``, ``fmax``,
-``fabs`` and one ``sqrt`` (the residual's norm): no heap, no loop, a
-constant cost per call (all iterations run).
+``scipy.optimize.lsq_linear`` instead (tests/test_allocation.py). Each of its
+parts is SX: its generated C is straight-line arithmetic with ``fmin``,
+``fmax``, ``fabs`` and one ``sqrt`` (the residual's norm) and one branch
+(below): no heap, no loop, a bounded cost per call (all iterations run when
+a limit is reached).
+
+When the unconstrained minimizer lies strictly inside the box it is the
+answer (the problem is strictly convex and no limit is active): the Function
+computes it first and runs the iterations only when a command reaches a
+limit (``Function.conditional``: a branch in the generated C, so an
+unsaturated call costs the one LDL' solve).
 
 When the iteration bound is reached before the optimum (the last iteration
 still fixed or freed a command), the output ``converged`` is 0: the command
@@ -208,13 +215,27 @@ def allocation_function(m, weights=None, eps=DEFAULT_EPS, iterations=None, name=
     H = WB.T @ WB + eps * ca.SX.eye(m)
     g = -WB.T @ (ca.DM(w) * tau)
     u_free = _ldl_solve(H, -g)
-    at_lo = u_free <= lo
-    at_hi = (u_free >= hi) * (1 - at_lo)
-    u, done = ca.fmin(ca.fmax(u_free, lo), hi), ca.SX(0)
+    io = dict(name_in=["B", "tau_q", "u_min", "u_max", "u_free"], name_out=["u", "residual", "saturated", "converged"])
+    free = ca.SX.sym("u_free", m)
+    inside = ca.Function(f"{name}_inside", [B, tau, lo, hi, free],
+                         [free, ca.norm_2(B @ free - tau), ca.SX.zeros(m), ca.SX(1)], io["name_in"],
+                         io["name_out"])
+    # the iterations start from u_free, an input here so that the switch below computes it once
+    at_lo = free <= lo
+    at_hi = (free >= hi) * (1 - at_lo)
+    u, done = ca.fmin(ca.fmax(free, lo), hi), ca.SX(0)
     problem, grad = (H, ca.sum2(ca.fabs(H)), g, lo, hi), H @ u + g
     for _ in range(int(n_iter)):
         u, grad, at_lo, at_hi, done = _step(problem, u, grad, at_lo, at_hi)
     saturated = ca.logic_or(u <= lo, u >= hi)
     residual = ca.norm_2(B @ u - tau)
-    return ca.Function(name, [B, tau, lo, hi], [u, residual, saturated, done],
+    active = ca.Function(f"{name}_active_set", [B, tau, lo, hi, free], [u, residual, saturated, done],
+                         io["name_in"], io["name_out"])
+    # MX: the minimizer without limits, then one of the two, chosen at run time (a branch in the C)
+    Bm, taum, lom, him = ca.MX.sym("B", 6, m), ca.MX.sym("tau_q", 6), ca.MX.sym("u_min", m), ca.MX.sym("u_max", m)
+    um = ca.Function(f"{name}_free", [B, tau], [u_free], ["B", "tau_q"], ["u_free"])(Bm, taum)
+    strictly_inside = ca.mmin(ca.fmin(um - lom, him - um)) > 0
+    switch = ca.Function.conditional(f"{name}_switch", [active], inside)
+    out = switch(strictly_inside, Bm, taum, lom, him, um)
+    return ca.Function(name, [Bm, taum, lom, him], out,
                        ["B", "tau_q", "u_min", "u_max"], ["u", "residual", "saturated", "converged"])

@@ -285,9 +285,12 @@ def controller_function(vehicle, name="auvsym_controller"):
 
 def operation_count(f):
     """Elementary operations of one evaluation of `f`: its SX instructions, or
-    for an MX Function those of the SX Functions it calls, once per call."""
+    for an MX Function those of the SX Functions it calls, once per call; a
+    ``Function.conditional`` counts all its cases (an upper bound: one runs)."""
     if f.is_a("SXFunction"):
         return int(f.n_instructions())
+    if f.class_name() == "Switch":
+        return int(f.expand().n_instructions())
     total = 0
     for k in range(f.n_instructions()):
         node = f.instruction_MX(k)

@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 
 import auvsym
+from auvsym.actuation import ActuatorLayer
 from auvsym.control_law import (DELTA_MAX, GAIN, GAINS, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
                                  operation_count)
 from auvsym.errors import AuvsymError
@@ -43,6 +44,9 @@ class GeneratedController:
     files: dict  #: role -> Path ("c", "h", "api_c", "api_h", "testbench", "makefile", "manifest")
     manifest: dict
     function: ca.Function
+    #: ``<prefix>_allocation`` (`auvsym.actuation.ActuatorLayer.allocation_export`) under
+    #: ``[actuation] model = "vehicle"``, else None
+    allocation: ca.Function | None = None
 
 
 #: Names of the C library a controller is linked with (C99's <math.h>,
@@ -142,10 +146,14 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
     if plugin:  # CasADi would write "#error Code generation not supported" into the C
         raise CodegenError(f"{what}: CasADi cannot generate C for it (it calls {plugin}); a controller for C "
                            f"must be built of SX/MX expressions, without integrators or solver plugins")
+    layer = None if scenario.actuation.ideal else ActuatorLayer(vehicle, scenario.actuation)
+    alloc = None if layer is None else layer.allocation_export(f"{prefix}_allocation")
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
         try:
             cg.add(f)
+            if alloc is not None:
+                cg.add(alloc)
             cg.generate(tmp + os.sep)  # a directory prefix: the working directory is left alone
         except RuntimeError as exc:
             first = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
@@ -168,12 +176,14 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
         "OPERATIONS": str(operations), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
         "GAINS": " ".join(GAINS), "N_GAINS": str(len(GAINS)),
         "GAIN_INDEX": "\n".join(f"#define {prefix.upper()}_GAIN_{name.upper()} {k}" for k, name in enumerate(GAINS)),
+        **allocation_texts(prefix, layer, alloc),
     }
     for template, name in (("api.h", f"{prefix}_api.h"), ("api.c", f"{prefix}_api.c"),
                            ("testbench.c", f"{prefix}_testbench.c"), ("Makefile", "Makefile")):
         texts[name] = _fill((_TEMPLATES / template).read_text(), subst)
 
     manifest = _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller)
+    manifest["actuation"] = _actuation_manifest(scenario, prefix, layer, alloc)
     texts["manifest.json"] = json_text(manifest, sort_keys=True)
     files = {}
     for name, text in texts.items():  # manifest.json is last: dicts keep insertion order
@@ -182,7 +192,7 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
              "api_h": f"{prefix}_api.h", "testbench": f"{prefix}_testbench.c", "makefile": "Makefile",
              "manifest": "manifest.json"}
     return GeneratedController(out_dir=out, prefix=prefix, files={r: out / n for r, n in roles.items()},
-                               manifest=manifest, function=f)
+                               manifest=manifest, function=f, allocation=alloc)
 
 
 def _plugin_inside(f):
@@ -211,12 +221,97 @@ def _vehicle_label(scenario, vehicle):
 
 
 def _fill(text, subst):
+    for key, value in subst.items():  # a line holding only a placeholder with no text goes
+        text = re.sub(rf"(?m)^[ \t]*@{key}@\n", "" if value == "" else f"@{key}@\n", text)
     for key, value in subst.items():
         text = text.replace(f"@{key}@", value)
     left = re.search(r"@[A-Z_]+@", text)
     if left:
         raise RuntimeError(f"unfilled template placeholder {left.group()}")
     return text
+
+
+#: The unit of each actuator type's command.
+_UNITS = {"thruster": "N (thrust)", "propeller": "N (open-water thrust)", "fin": "rad (angle)",
+          "channel": "N or N m (generalized force)"}
+
+
+def _actuator_rows(layer):
+    """``(name, type, unit, range text, time constant)`` per actuator: the
+    range at rest, or where it depends on the speed (a propeller) that rule."""
+    rows = []
+    for a in layer.actuators:
+        if a.kind == "propeller":
+            rng = f"[thrust(nu, -{a.rpm_max:g} rpm), thrust(nu, {a.rpm_max:g} rpm)] (depends on the speed)"
+        else:
+            lo, hi = (float(ca.DM(v)) for v in a.command_range(ca.DM.zeros(6)))
+            rng = f"[{lo!r}, {hi!r}]"
+        rows.append((a.name, a.kind, _UNITS[a.kind], rng, float(a.time_constant)))
+    return rows
+
+
+def allocation_texts(prefix, layer, alloc):
+    """The template pieces of the allocation's API and test bench (empty under ideal actuation)."""
+    keys = ("ALLOCATION_H", "ALLOCATION_C", "ALLOCATION_COLUMNS", "ALLOCATION_BENCH")
+    if layer is None:
+        return dict.fromkeys(keys, "")
+    P, G, m = prefix, prefix.upper(), layer.m
+    table = "\n".join(f" *   {k:2d}  {c_comment_text(n)}  {t}, {u}, range {r}, time constant {tc!r} s"
+                      for k, (n, t, u, r, tc) in enumerate(_actuator_rows(layer)))
+    h = (f"\n/* Allocation (SPEC section 13): the commands of the {m} actuators, in this order:\n{table}\n"
+         f" * u = argmin |W (B(nu) u - tau_q)|^2 + eps |u|^2 within their limits at nu. */\n"
+         f"#define {G}_N_ACTUATORS {m}\n"
+         f"#define {G}_E_NOT_CONVERGED 7 /* allocate: the iteration bound was reached; u is within the limits, "
+         f"not the minimizer */\n"
+         f"typedef struct {{\n    double nu[6];    /* own body velocity [m/s, rad/s] */\n"
+         f"    double tau_q[6]; /* the quantized command q(tau) [N, N m] */\n}} {P}_allocation_input;\n\n"
+         f"typedef struct {{\n    double u[{m}];           /* actuator commands, in the order above */\n"
+         f"    double tau_applied[6]; /* B(nu) u: the force the commands give once the actuators reach them "
+         f"[N, N m] */\n    double saturated[{m}];   /* 1 where a command is at a limit, else 0 */\n"
+         f"    double residual;       /* |B(nu) u - tau_q| [N] */\n}} {P}_allocation_output;\n\n"
+         f"int {P}_allocate(const {P}_allocation_input* in, {P}_allocation_output* out);\n")
+    c = (f"\nint {P}_allocate(const {P}_allocation_input* in, {P}_allocation_output* out) {{\n"
+         f"    const casadi_real* arg[{P}_allocation_SZ_ARG];\n    casadi_real* res[{P}_allocation_SZ_RES];\n"
+         f"    casadi_int iw[{P}_allocation_SZ_IW + 1];\n    casadi_real w[{P}_allocation_SZ_W + 1];\n"
+         f"    {P}_allocation_output tmp;\n    double converged = 0.0;\n"
+         f"    if (in == NULL || out == NULL) {{\n        return {G}_E_NULL;\n    }}\n"
+         f"    if (!(all_finite(in->nu, 6) && all_finite(in->tau_q, 6))) {{\n        return {G}_E_NONFINITE_INPUT;\n    }}\n"
+         f"    arg[0] = in->nu;\n    arg[1] = in->tau_q;\n    res[0] = tmp.u;\n    res[1] = tmp.tau_applied;\n"
+         f"    res[2] = tmp.saturated;\n    res[3] = &tmp.residual;\n    res[4] = &converged;\n"
+         f"    if ({P}_allocation(arg, res, iw, w, 0) != 0) {{\n        return {G}_E_EVAL;\n    }}\n"
+         f"    *out = tmp;\n"
+         f"    if (!(all_finite(tmp.u, {m}) && all_finite(tmp.tau_applied, 6) && isfinite(tmp.residual))) {{\n"
+         f"        return {G}_E_NONFINITE_OUTPUT;\n    }}\n"
+         f"    return converged == 1.0 ? {G}_OK : {G}_E_NOT_CONVERGED;\n}}\n")
+    names = [n for n, *_ in _actuator_rows(layer)]
+    columns = ("," + ",".join(f"u_{n}" for n in names) + ",tau_applied_0,tau_applied_1,tau_applied_2,"
+               "tau_applied_3,tau_applied_4,tau_applied_5," + ",".join(f"saturated_{n}" for n in names)
+               + ",residual,allocation_status")
+    bench = (f"        {{ /* the allocation of this row's tau (without the input quantizer) at its nu */\n"
+             f"            {P}_allocation_input a;\n            {P}_allocation_output b;\n"
+             f"            int s;\n            memcpy(a.nu, x.nu, sizeof a.nu);\n"
+             f"            memcpy(a.tau_q, y.tau, sizeof a.tau_q);\n            memset(&b, 0, sizeof b);\n"
+             f"            s = {P}_allocate(&a, &b);\n            failures += s != 0;\n"
+             f"            write_vec(out, b.u, {m});\n            write_vec(out, b.tau_applied, 6);\n"
+             f"            write_vec(out, b.saturated, {m});\n            write_vec(out, &b.residual, 1);\n"
+             f"            fprintf(out, \",%d\", s);\n        }}")
+    return {"ALLOCATION_H": h.rstrip("\n"), "ALLOCATION_C": c.rstrip("\n"), "ALLOCATION_COLUMNS": columns, "ALLOCATION_BENCH": bench}
+
+
+def _actuation_manifest(scenario, prefix, layer, alloc):
+    """The manifest's ``actuation``: the model and, under ``vehicle``, the
+    allocation's C function, API and I/O, and the actuators in order with
+    their units, limits and time constants."""
+    if layer is None:
+        return {"model": "ideal", "note": "the paper's assumption: the controller's tau is the generalized force, "
+                                          "without actuator limits; no allocation is exported"}
+    return {"model": "vehicle", "weights": list(layer.weights), "eps": layer.eps,
+            "allocation": {"function": f"{prefix}_allocation", "api": f"{prefix}_allocate",
+                           "inputs": [{"name": alloc.name_in(k), "size": alloc.size1_in(k)} for k in range(2)],
+                           "outputs": [{"name": alloc.name_out(k), "size": alloc.size1_out(k)} for k in range(5)],
+                           "instructions": operation_count(alloc)},
+            "actuators": [{"name": n, "type": t, "unit": u, "range": r, "time_constant_s": tc}
+                          for n, t, u, r, tc in _actuator_rows(layer)]}
 
 
 def _stack_doubles(c_text):

@@ -4,6 +4,7 @@ lag and force, with scipy's ``lsq_linear`` as the allocation's oracle), the
 run's records, and the ledger's full-actuation and certified-region."""
 
 import json
+import shutil
 from pathlib import Path
 
 import casadi as ca
@@ -312,3 +313,100 @@ def test_the_bluerov2_formation_flies_its_whole_run_without_saturating(brov_form
         assert all(a["saturated_fraction"] == 0 for a in agent["actuators"]) and agent["unconverged_steps"] == 0
     lo, hi = _limits_along(brov_formation.agents[0].model, np.zeros((1, 6)))
     assert np.all(res.data["u_cmd"] > lo) and np.all(res.data["u_cmd"] < hi)
+
+
+# ----- the exported controller's allocation (C API, test bench, manifest) ----------------
+
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc) on PATH")
+
+
+@pytest.fixture(scope="module", params=["bluerov2-formation", "remus-vehicle"])
+def exported(request, tmp_path_factory):
+    from auvsym.codegen import compile_shared, generate
+    tmp = tmp_path_factory.mktemp("export")
+    if request.param == "remus-vehicle":
+        path = tmp / "s.toml"
+        path.write_text(_builtin("scenarios", "paper-admissible") + '\n[actuation]\nmodel = "vehicle"\n')
+        sc = load_scenario(str(path))
+    else:
+        sc = load_scenario(request.param)
+    gen = generate(sc, 0, tmp / "code")
+    so = compile_shared(gen) if shutil.which("cc") else None
+    return sc, gen, so
+
+
+def test_the_manifest_lists_the_actuators_in_order_with_their_limits(exported):
+    sc, gen, _ = exported
+    act = gen.manifest["actuation"]
+    model = sc.agents[0].model
+    assert act["model"] == "vehicle" and [a["name"] for a in act["actuators"]] == [a.name for a in model.actuators]
+    assert act["allocation"]["api"] == "auvsym_controller_allocate"
+    for entry, a in zip(act["actuators"], model.actuators):
+        assert entry["type"] == a.kind and entry["time_constant_s"] == a.time_constant
+        if a.kind == "thruster":
+            assert entry["range"] == f"[{a.thrust[0]!r}, {a.thrust[1]!r}]"
+        elif a.kind == "fin":
+            assert entry["range"] == f"[{-a.angle_max!r}, {a.angle_max!r}]"
+    header = gen.files["api_h"].read_text()
+    assert f"#define AUVSYM_CONTROLLER_N_ACTUATORS {len(model.actuators)}" in header
+
+
+def test_an_ideal_scenario_exports_no_allocation(tmp_path):
+    from auvsym.codegen import generate
+    gen = generate(load_scenario("paper"), 0, tmp_path / "code")
+    assert gen.allocation is None and gen.manifest["actuation"]["model"] == "ideal"
+    assert "allocate" not in gen.files["api_h"].read_text()
+
+
+@needs_cc
+def test_the_exported_allocation_in_c_equals_the_vm_bit_for_bit(exported):
+    sc, gen, so = exported
+    rng = np.random.default_rng(7)
+    n = 10_000
+    nu = rng.normal(size=(6, n)) * np.array([1.5, 0.5, 0.5, 0.3, 0.3, 0.3])[:, None]
+    tau = rng.normal(size=(6, n)) * np.array([60, 40, 40, 10, 10, 10.0])[:, None] * rng.uniform(0, 2, n)
+    c = ca.external("auvsym_controller_allocation", str(so))
+    vm, via_c = gen.allocation.map(n)(nu, tau), c.map(n)(nu, tau)
+    assert 0.05 < np.mean(np.array(vm[2]).max(axis=0)) < 1  # saturating and unsaturated calls both
+    for a, b in zip(vm, via_c):
+        assert np.array_equal(np.array(a), np.array(b))
+
+
+@needs_cc
+def test_the_test_bench_allocates_each_rows_command(exported, tmp_path):
+    """The C test bench, no Python: its allocation columns equal the VM's
+    allocation of the VM controller's tau."""
+    import csv
+    import subprocess
+    sc, gen, _ = exported
+    subprocess.run(["make", "-s", "-C", str(gen.out_dir)], check=True, capture_output=True)
+    rng = np.random.default_rng(5)
+    rows = []
+    for _ in range(50):
+        eta = np.r_[rng.normal(size=3), rng.normal(size=3) * 0.2]
+        nu = rng.normal(size=6) * 0.3
+        rows.append(np.r_[eta, nu, rng.normal(size=6) * 0.1, rng.normal(size=9), np.zeros(9), np.zeros(3),
+                          sc.gains_vector()])
+    path = tmp_path / "in.csv"
+    path.write_text("\n".join(",".join(repr(float(v)) for v in r) for r in rows) + "\n")
+    run = subprocess.run([str(gen.out_dir / "auvsym_controller_testbench"), str(path)], capture_output=True, text=True)
+    table = list(csv.DictReader(run.stdout.splitlines()))
+    names = [a.name for a in sc.agents[0].model.actuators]
+    for r, out in zip(rows, table):
+        tau = np.array(gen.function(*np.split(r, np.cumsum([6, 6, 3, 3, 9, 9, 3]))[:8])[0]).reshape(-1)
+        u, applied, sat, res, conv = (np.array(v).reshape(-1) for v in gen.allocation(r[6:12], tau))
+        assert [float(out[f"u_{k}"]) for k in names] == u.tolist()
+        assert [float(out[f"tau_applied_{k}"]) for k in range(6)] == applied.tolist()
+        assert [float(out[f"saturated_{k}"]) for k in names] == sat.tolist()
+        assert float(out["residual"]) == res[0] and int(out["allocation_status"]) == (0 if conv[0] == 1 else 7)
+
+
+@needs_cc
+def test_the_exported_allocation_has_no_heap(exported):
+    import re
+    import subprocess
+    _, gen, so = exported
+    for role in ("c", "api_c"):
+        assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", gen.files[role].read_text()), role
+    undefined = subprocess.run(["nm", "-u", str(so)], capture_output=True, text=True, check=True).stdout
+    assert not re.search(r"\b(malloc|calloc|realloc|free)\b", undefined), undefined

@@ -69,3 +69,4 @@ int @PREFIX@_eval(const @PREFIX@_input* in, @PREFIX@_output* out) {
     }
     return @GUARD@_OK;
 }
+@ALLOCATION_C@

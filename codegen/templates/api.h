@@ -56,6 +56,7 @@ extern const double @PREFIX@_scenario_gains[@N_GAINS@];
 /* Evaluate the controller. Returns @GUARD@_OK or an error status; on error
  * *out is left untouched except for @GUARD@_E_NONFINITE_OUTPUT. */
 int @PREFIX@_eval(const @PREFIX@_input* in, @PREFIX@_output* out);
+@ALLOCATION_H@
 
 #ifdef __cplusplus
 }

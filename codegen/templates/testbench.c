@@ -94,7 +94,7 @@ int main(int argc, char** argv) {
         return 2;
     }
     fprintf(out, "status,tau_0,tau_1,tau_2,tau_3,tau_4,tau_5,e_v_0,e_v_1,e_v_2,e_v_3,e_v_4,e_v_5,"
-                 "alpha_0,alpha_1,alpha_2,alpha_3,alpha_4,alpha_5\n");
+                 "alpha_0,alpha_1,alpha_2,alpha_3,alpha_4,alpha_5@ALLOCATION_COLUMNS@\n");
     while (fgets(line, sizeof line, in) != NULL) {
         @PREFIX@_input x;
         @PREFIX@_output y;
@@ -124,6 +124,7 @@ int main(int argc, char** argv) {
         write_vec(out, y.tau, 6);
         write_vec(out, y.e_v, 6);
         write_vec(out, y.alpha, 6);
+@ALLOCATION_BENCH@
         fputc('\n', out);
     }
     if (in != stdin) {
