@@ -169,6 +169,43 @@ def _step(problem, u, grad, at_lo, at_hi):
     return u, grad, at_lo, at_hi, done
 
 
+def _active_set(B, tau, lo, hi, free, H, g, n_iter, name, io):
+    """The active-set iterations from ``u_free`` as a Function of
+    ``(B, tau_q, u_min, u_max, u_free)``: at most `n_iter` of `_step`, each
+    run only while the one before did not reach the optimum (a chain of
+    ``Function.conditional``: the C stops at the optimum)."""
+    m = free.numel()
+    Hs, ra, gs = ca.SX.sym("H", m, m), ca.SX.sym("row_abs", m), ca.SX.sym("g", m)
+    u, grad, at_lo, at_hi = (ca.SX.sym(v, m) for v in ("u", "grad", "at_lo", "at_hi"))
+    problem = (Hs, ra, gs, lo, hi)
+    step = ca.Function(f"{name}_iteration", [Hs, ra, gs, lo, hi, u, grad, at_lo, at_hi],
+                       list(_step(problem, u, grad, at_lo, at_hi)))
+    done = ca.SX.sym("done")
+    state = [Hs, ra, gs, lo, hi, u, grad, at_lo, at_hi, done]
+    names = ["H", "row_abs", "g", "u_min", "u_max", "u", "grad", "at_lo", "at_hi", "done"]
+    then = ca.Function(f"{name}_stop", state, [u, grad, at_lo, at_hi, done])  # at the optimum: nothing more
+    for k in reversed(range(n_iter)):
+        S = [ca.MX.sym(v, x.sparsity()) for v, x in zip(names, state)]
+        nxt = step(*S[:9])
+        go_on = ca.Function(f"{name}_iteration_{k + 1}", S, then(*S[:5], *nxt))
+        then = ca.Function.conditional(f"{name}_until_{k + 1}", [go_on], then)
+        S = [ca.MX.sym(v, x.sparsity()) for v, x in zip(names, state)]
+        then = ca.Function(f"{name}_from_{k + 1}", S, then(S[-1], *S))
+    at_lo0 = free <= lo
+    at_hi0 = (free >= hi) * (1 - at_lo0)
+    u0 = ca.fmin(ca.fmax(free, lo), hi)
+    start = ca.Function(f"{name}_start", [B, tau, lo, hi, free],
+                        [H, ca.sum2(ca.fabs(H)), g, u0, H @ u0 + g, at_lo0, at_hi0])
+    uf, tf = ca.SX.sym("u", m), ca.SX.sym("tau", 6)
+    finish = ca.Function(f"{name}_finish", [B, tf, lo, hi, uf], [ca.logic_or(uf <= lo, uf >= hi),
+                                                                    ca.norm_2(B @ uf - tf)])
+    X = [ca.MX.sym(v, x.sparsity()) for v, x in zip(io["name_in"], (B, tau, lo, hi, free))]
+    Hm, ram, gm, um, gradm, alm, ahm = start(*X)
+    u_end, _, _, _, done_end = then(Hm, ram, gm, X[2], X[3], um, gradm, alm, ahm, 0)
+    saturated, residual = finish(X[0], X[1], X[2], X[3], u_end)
+    return ca.Function(f"{name}_active_set", X, [u_end, residual, saturated, done_end], io["name_in"], io["name_out"])
+
+
 def _weights(weights):
     w = np.asarray(DEFAULT_WEIGHTS if weights is None else weights, dtype=float).reshape(-1)
     if w.shape != (6,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
@@ -221,16 +258,7 @@ def allocation_function(m, weights=None, eps=DEFAULT_EPS, iterations=None, name=
                          [free, ca.norm_2(B @ free - tau), ca.SX.zeros(m), ca.SX(1)], io["name_in"],
                          io["name_out"])
     # the iterations start from u_free, an input here so that the switch below computes it once
-    at_lo = free <= lo
-    at_hi = (free >= hi) * (1 - at_lo)
-    u, done = ca.fmin(ca.fmax(free, lo), hi), ca.SX(0)
-    problem, grad = (H, ca.sum2(ca.fabs(H)), g, lo, hi), H @ u + g
-    for _ in range(int(n_iter)):
-        u, grad, at_lo, at_hi, done = _step(problem, u, grad, at_lo, at_hi)
-    saturated = ca.logic_or(u <= lo, u >= hi)
-    residual = ca.norm_2(B @ u - tau)
-    active = ca.Function(f"{name}_active_set", [B, tau, lo, hi, free], [u, residual, saturated, done],
-                         io["name_in"], io["name_out"])
+    active = _active_set(B, tau, lo, hi, free, H, g, int(n_iter), name, io)
     # MX: the minimizer without limits, then one of the two, chosen at run time (a branch in the C)
     Bm, taum, lom, him = ca.MX.sym("B", 6, m), ca.MX.sym("tau_q", 6), ca.MX.sym("u_min", m), ca.MX.sym("u_max", m)
     um = ca.Function(f"{name}_free", [B, tau], [u_free], ["B", "tau_q"], ["u_free"])(Bm, taum)

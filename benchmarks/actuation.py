@@ -7,6 +7,10 @@
   (allocation for 8 thrusters, lag, force) and the same scenario under
   ``"ideal"``, rounds interleaved; their ratio is the figure the issue
   bounds (<= 2);
+* ``c_law_ns``, ``c_allocation_ns``, ``c_law_and_allocation_ns``: the
+  exported controller of ``bluerov2-formation`` (`auvsym.codegen`) in a C
+  loop (``bench_allocation.c``, the generated code's flags), for forces
+  inside the thrusters' limits and for forces most of which saturate;
 * ``certified_region_s``: wall time of ``certified-region`` at verify's
   default budget (10^4 samples, 8 starts) on ``bluerov2-formation``.
 
@@ -16,12 +20,17 @@ Prints a JSON object (medians, min, max) and writes it to ``--out`` if given.
 import argparse
 import json
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
+from auvsym.codegen import generate
 from auvsym.fleet_step import FleetStep
+from auvsym.toolchain import GENERATED_C_FLAGS, C_FLAGS, run_compiler
 from auvsym.run_plan import DEFAULTS
 from auvsym.scenario import ActuationSettings, load_scenario
 from auvsym.verification.actuation_claims import check_certified_region
@@ -44,6 +53,26 @@ def _runner(scenario):
     return once
 
 
+def c_figures(scenario, repeats):
+    """The exported controller and allocation timed in C (`bench_allocation.c`)."""
+    work = Path(tempfile.mkdtemp(prefix="auvsym-bench-alloc-"))
+    gen = generate(scenario, 0, work / "code")
+    exe, inc = work / "bench_allocation", f"-I{gen.out_dir}"
+    run_compiler([*GENERATED_C_FLAGS, "-c", str(gen.files["c"]), "-o", str(work / "gen.o")])
+    run_compiler([*C_FLAGS, inc, "-c", str(gen.files["api_c"]), "-o", str(work / "api.o")])
+    run_compiler([*C_FLAGS, inc, str(Path(__file__).parent / "bench_allocation.c"), str(work / "api.o"),
+                  str(work / "gen.o"), "-o", str(exe), "-lm"])
+    out = {}
+    for label, scale in (("inside", 5.0), ("saturating", 400.0)):
+        lines = subprocess.run([str(exe), "200000", str(repeats), str(scale)], capture_output=True, text=True,
+                               check=True).stdout.split("\n")
+        rows = [[float(v) for v in ln.split()] for ln in lines if ln.strip()]
+        for k, name in enumerate(("c_law_ns", "c_allocation_ns", "c_law_and_allocation_ns")):
+            out[f"{name}_{label}"] = _stats([r[k] for r in rows])
+        out[f"saturated_fraction_{label}"] = rows[0][3]
+    return out
+
+
 def _stats(xs):
     return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
 
@@ -64,6 +93,8 @@ def main(argv=None):
         print(f"round {r + 1}/{args.rounds}", file=sys.stderr)
     out = {f"step_{k}_us": _stats(v) for k, v in times.items()}
     out["step_ratio_vehicle_over_ideal"] = statistics.median(times["vehicle"]) / statistics.median(times["ideal"])
+    print("the exported controller and allocation in C ...", file=sys.stderr)
+    out.update(c_figures(vehicle, args.rounds))
     print("certified-region at the default budget ...", file=sys.stderr)
     ledger = verify(vehicle, samples=200, falsify=1)  # the verdicts certified-region reads (eq54, node-V)
     by_id = {c.id: c for c in ledger.checks}
