@@ -58,7 +58,10 @@ METRIC_COLUMNS = (tuple(f"steady_{m}" for m in METRICS) + tuple(f"final_{m}" for
                   + ("bits_periodic_per_link", "bits_on_change_per_link", "bits_float64_per_link",
                      "command_changes_per_s", "command_changes_unquantized_per_s")
                   # V3's jumps against its flow (`auvsym.lyapunov_jumps`)
-                  + ("v3_flow_change", "v3_jump_change", "v3_jump_increase", "v3_jumps"))
+                  + ("v3_flow_change", "v3_jump_change", "v3_jump_increase", "v3_jumps")
+                  # the actuators under [actuation] model = "vehicle" (`auvsym.summary.actuators_section`; empty
+                  # under the paper's ideal actuation): maxima over agents and actuators
+                  + ("saturated_fraction_max", "longest_saturated_s", "allocation_residual_max"))
 #: The files of a sweep directory (figures aside).
 FILES = ("points.jsonl", "points.csv", "sweep.json")
 

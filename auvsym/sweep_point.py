@@ -101,7 +101,18 @@ def _simulation(sc, duration):
     metrics.update(tau_peak=float(np.max(s.tau_peak)), switches=int(np.sum(s.switches)),
                    convergence_time=convergence_time(result.data["t"], result.data["position_error_max"]))
     metrics.update(_load_columns(s))
+    metrics.update(_actuator_columns(s.actuators))
     return {"metrics": metrics}
+
+
+def _actuator_columns(section):
+    """The actuator columns of a row (None under the paper's ideal actuation)."""
+    if section is None or section["model"] == "ideal":
+        return dict.fromkeys(("saturated_fraction_max", "longest_saturated_s", "allocation_residual_max"))
+    acts = [a for agent in section["agents"] for a in agent["actuators"]]
+    return {"saturated_fraction_max": max(a["saturated_fraction"] for a in acts),
+            "longest_saturated_s": max(a["longest_saturated_s"] for a in acts),
+            "allocation_residual_max": max(agent["residual_max"] for agent in section["agents"])}
 
 
 def _load_columns(s):
