@@ -410,3 +410,15 @@ def test_the_exported_allocation_has_no_heap(exported):
         assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", gen.files[role].read_text()), role
     undefined = subprocess.run(["nm", "-u", str(so)], capture_output=True, text=True, check=True).stdout
     assert not re.search(r"\b(malloc|calloc|realloc|free)\b", undefined), undefined
+
+
+@pytest.mark.slow
+def test_a_sweep_row_carries_the_actuators_columns(tmp_path, capsys):
+    import csv
+    assert main(["sweep", BLUEROV, "--set", "actuation.eps=1e-6,1e-3", "--duration", "0.5", "--workers", "1",
+                 "--out", str(tmp_path / "s"), "--json"]) == 0
+    rows = list(csv.DictReader((tmp_path / "s" / "points.csv").read_text().splitlines()))
+    assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+    residual = {float(r["actuation.eps"]): float(r["allocation_residual_max"]) for r in rows}
+    assert all(float(r["saturated_fraction_max"]) == 0.0 for r in rows)
+    assert residual[1e-3] > residual[1e-6] > 0  # the eps bias grows with eps
