@@ -236,5 +236,29 @@ def _report(scenario, out, samples, seed, sweep_duration, progress, say, falsify
               "note": ("Each point is a simulation of the scenario with only sigma (first table) or delta "
                        "(second) changed, the generated C in the loop; steady state is the last 10 % of the "
                        "horizon.")}
-    index = build_report(scenario, ledger, sim, sweeps, out, progress=say)
+    actuated = _actuated_run(scenario, sim, out, sweep_duration, progress, say)
+    index = build_report(scenario, ledger, sim, sweeps, out, progress=say, actuated=actuated)
     return ReportResult(index, ledger, sim, sweeps, time.perf_counter() - start)
+
+
+def _actuated_run(scenario, sim, out, duration, progress, say):
+    """The report's run with the vehicles' own actuators: the main run under
+    ``[actuation] model = "vehicle"``; under the paper's ideal actuation a
+    side-by-side run of the same fleet flown by its actuators over the
+    sweeps' horizon (None when a vehicle has no actuators to fly), kept
+    whether or not it diverges."""
+    from .scenario import ActuationSettings
+    from .simulation import DivergenceError
+    if not scenario.actuation.ideal:
+        return {"scenario": scenario, "result": sim, "main": True}
+    if not all(a.model.flown_actuators for a in scenario.agents):
+        return None
+    flown = scenario.with_changes(actuation=ActuationSettings(model="vehicle"))
+    run = plan(flown, out / "simulation-vehicle", duration=min(duration, scenario.simulation.duration))
+    say("the side-by-side run with the vehicles' actuators")
+    compiled = compile_controllers(flown, out / "simulation-vehicle" / "controller")
+    try:
+        result = simulate(run, compiled=compiled, progress=progress, notify=say)
+    except DivergenceError as exc:
+        result = exc.result
+    return {"scenario": flown, "result": result, "main": False}

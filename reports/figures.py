@@ -8,6 +8,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+import casadi as ca  # noqa: E402
+
+from auvsym.actuators import command_ranges  # noqa: E402
 from auvsym.files import atomic_write  # noqa: E402
 from auvsym.summary import BAND  # noqa: E402
 
@@ -15,7 +18,7 @@ from .claims import PAPER_CLAIMS  # noqa: E402
 
 __all__ = ["graph_figure", "paths_figure", "coordination_figure", "position_error_figure",
            "attitude_error_figure", "lyapunov_figure", "force_figure", "sigma_sweep_figure",
-           "delta_sweep_figure", "sweep_figures", "load_figure", "v3_jumps_figure", "SWEEP_METRICS"]
+           "delta_sweep_figure", "sweep_figures", "load_figure", "v3_jumps_figure", "actuators_figure", "SWEEP_METRICS"]
 
 COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
@@ -263,6 +266,51 @@ def force_figure(scenario, data, path):
     return ("Commanded force and moment per channel (maximum over the AUVs, log scale) against what a vehicle "
             "of this class can produce (dashed). Look at the orders of magnitude between the two, and at the "
             "spikes where the quantized consensus switches.")
+
+
+def actuators_figure(scenario, data, path, agent=0):
+    """One agent's quantized command against the force its actuators apply,
+    per channel, and its actuators' states against their limits."""
+    t = data["t"]
+    model = scenario.agents[agent].model
+    acts = model.flown_actuators
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 7.0), sharex=True)
+    names = ["X", "Y", "Z", "K", "M", "N"]
+    for half, ax in enumerate(axes[:2]):
+        for c in range(3 * half, 3 * half + 3):
+            ax.plot(t, data["q_tau"][:, agent, c], lw=0.8, color=COLORS[c % 3], label=f"q(tau) {names[c]}")
+            ax.plot(t, data["force"][:, agent, c], lw=0.8, ls="--", color=COLORS[c % 3], label=f"applied {names[c]}")
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_ylabel("force (N)" if half == 0 else "moment (N m)")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=6, ncol=3)
+    lo, hi = _actuator_limits(acts, data["nu"][:, agent, :])
+    u = data["u"][:, agent, :len(acts)]
+    ax = axes[2]
+    for k, a in enumerate(acts):
+        ax.plot(t, (2 * u[:, k] - (hi[:, k] + lo[:, k])) / (hi[:, k] - lo[:, k]), lw=0.8, label=a.name)
+    for y in (-1, 1):
+        ax.axhline(y, color="k", ls="--", lw=0.8)
+    ax.set_ylabel("actuator state\n(-1: min, 1: max)")
+    ax.set_ylim(-1.1, 1.1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=4)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(f"agent {agent + 1} ({model.name}): commanded against applied")
+    _save(fig, path)
+    return (f"Agent {agent + 1}: the quantized command q(tau) (solid) against the generalized force its actuators "
+            f"apply (dashed), per channel (symmetric log scale), and each actuator's state between its limits "
+            f"(-1 and 1, dashed; a propeller's limits move with the speed). Look at where a state sits on a limit: "
+            f"the actuator is saturated there, and the applied force falls short of the command.")
+
+
+def _actuator_limits(actuators, nu):
+    """(N, m) lower and upper command limits along the velocities `nu` (N, 6)."""
+    v = ca.MX.sym("nu", 6)
+    lo, hi = command_ranges(actuators, v)
+    f = ca.Function("ranges", [v], [lo, hi]).map(nu.shape[0])
+    lo, hi = (np.array(x).T for x in f(nu.T))
+    return lo, hi
 
 
 def sigma_sweep_figure(rows, theorem, path):

@@ -286,7 +286,20 @@ def _plausibility(r, figure_paths):
 
 
 #: The sections of the page, in order (the stamp closes it).
-_SECTIONS = (_scenario, _verdicts, _slips, _figures, _bounds, _jumps, _load, _sweeps, _plausibility)
+def _actuators(r, figure_paths):
+    """The actuators: what the run with the vehicles' own actuators did (SPEC section 13)."""
+    a = r.get("actuators")
+    if a is None:
+        return []
+    parts = ["<h2 id='actuators'>The vehicles' own actuators</h2>",
+             f"<p>{_e(a['statement'])} Horizon {fmt(a['duration'])} s"
+             + (f"; {_e(a['diverged'])}" if a["diverged"] else "") + ".</p>"]
+    parts.append("<ul>" + "".join(f"<li>{_e(line)}</li>" for line in a["lines"]) + "</ul>")
+    parts.append(_figure(r["figures"]["actuators"], figure_paths))
+    return parts
+
+
+_SECTIONS = (_scenario, _verdicts, _slips, _figures, _bounds, _jumps, _load, _sweeps, _plausibility, _actuators)
 
 
 def _flat(d, prefix=""):

@@ -18,7 +18,7 @@ import auvsym
 from auvsym import channel_load
 from auvsym.control_law import DELTA_MAX
 from auvsym.files import LOCK_NAME, atomic_write, json_text, plain, remove
-from auvsym.summary import BAND, steady_state_start
+from auvsym.summary import BAND, describe_actuators, steady_state_start
 
 from . import figures
 from .claims import PAPER_CLAIMS
@@ -169,7 +169,7 @@ def _plausibility(scenario, data, summary):
             "speed_limit": min((v for v in speeds if v), default=None)}
 
 
-def _figures(scenario, theorem, sim, sweeps, out):
+def _figures(scenario, theorem, sim, sweeps, out, actuated=None):
     """Draw every figure of the report into `out`, each once, with the verify
     run's `theorem` (not recomputed).
 
@@ -202,6 +202,10 @@ def _figures(scenario, theorem, sim, sweeps, out):
         "forces": ("fig_forces.png", "Commanded forces against capability",
                    lambda p: figures.force_figure(scenario, data, p)),
     }
+    if actuated is not None:  # the run with the vehicles' actuators: this one, or the side-by-side one
+        run_sc, run = actuated["scenario"], actuated["result"]
+        specs["actuators"] = ("fig_actuators.png", "Commanded against applied, actuators against their limits",
+                              lambda p: figures.actuators_figure(run_sc, run.data, p))
     figs, paths = {}, {}
     for fig_id, (name, title, draw) in specs.items():
         paths[name] = out / name
@@ -225,7 +229,21 @@ def _verdict(scenario, led, summary):
             f"{PAPER_CLAIMS['attitude']} rad (band {BAND} m for convergence times).")
 
 
-def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
+def _actuators(actuated):
+    """The report's ``actuators`` entry: which run flew the actuators, and what they did, in words."""
+    if actuated is None:
+        return None
+    s = actuated["result"].summary
+    what = ("This scenario flies its vehicles' actuators ([actuation] model = \"vehicle\")." if actuated["main"] else
+            "The scenario assumes the paper's ideal actuation; this side-by-side run flies the same fleet with its "
+            "vehicles' own actuators ([actuation] model = \"vehicle\": allocation within their limits, their lag), "
+            "the rest unchanged.")
+    return {"main": actuated["main"], "statement": what, "duration": s.duration,
+            "diverged": None if s.diverged is None else f"diverged at t = {s.diverged.t:g} s: {s.diverged.what}",
+            "lines": describe_actuators(s.actuators)}
+
+
+def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None, actuated=None):
     """Write ``report.json``, the figures and ``index.html`` into `out_dir`.
 
     Parameters
@@ -236,6 +254,10 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
     sim : auvsym.summary.SimulationResult
     sweeps : dict
         ``{"sigma": rows, "delta": rows, "duration": s, "note": str}``.
+    actuated : dict, optional
+        The run with the vehicles' actuators: ``{"scenario", "result"
+        (SimulationResult), "main" (True: it is `sim`; False: a side-by-side
+        run of a scenario under ideal actuation)}``.
 
     Returns
     -------
@@ -246,7 +268,7 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
     say = progress or (lambda _: None)
     data, summary, theorem = sim.data, sim.summary, ledger.theorem
     say("figures")
-    figs, paths = _figures(scenario, theorem, sim, sweeps, out)
+    figs, paths = _figures(scenario, theorem, sim, sweeps, out, actuated)
     led = plain(ledger.to_json())
     report = {
         "title": f"auvsym report: {scenario.name}",
@@ -262,6 +284,7 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None):
         "sweeps": sweeps,
         "load": channel_load.describe(summary.communication, summary.actuation),
         "plausibility": _plausibility(scenario, data, summary),
+        "actuators": _actuators(actuated),
         "figures": figs,
         "stamp": {"auvsym": auvsym.__version__, "casadi": ca.__version__, "numpy": np.__version__,
                   "python": platform.python_version(), "scenario": scenario.name,

@@ -24,7 +24,8 @@ pytestmark = [pytest.mark.skipif(shutil.which("cc") is None, reason="no C compil
 PAPER = (Path(__file__).parents[1] / "auvsym" / "data" / "scenarios" / "paper.toml").read_text()
 #: The scenario's free-text description, shown on the page: markup in it must come out as text.
 HOSTILE = '<script>alert(1)</script> "><img src=x onerror=alert(1)>'
-SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "jumps", "load", "sweeps", "plausibility", "stamp")
+SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "jumps", "load", "sweeps", "plausibility", "actuators",
+            "stamp")
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,10 @@ def test_report_exit_code_follows_verify_and_writes_everything(report_run, short
     assert json.loads((out / "report.json").read_text())["verify"]["exit_code"] == 1
     assert (out / "index.html").exists() and (out / "report.json").exists()
     assert (out / "simulation" / "summary.json").exists()
-    assert len(list(out.glob("fig*.png"))) == 11
+    assert len(list(out.glob("fig*.png"))) == 12
+    # the side-by-side run with REMUS 100's own actuators (the scenario assumes ideal actuation)
+    side = json.loads((out / "simulation-vehicle" / "summary.json").read_text())
+    assert side["actuators"]["model"] == "vehicle" and side["duration"] == pytest.approx(0.3)
 
 
 # ----- the page, parsed: a strict HTML checker and a small DOM -------------------
@@ -250,7 +254,7 @@ def test_the_description_is_text_not_markup(page):
 def test_every_image_decodes(page):
     root, _, _ = page
     images = root.find_all("img")
-    assert len(images) == 11
+    assert len(images) == 12
     for img in images:
         data = base64.b64decode(img.attrs["src"].removeprefix("data:image/png;base64,"), validate=True)
         assert data.startswith(b"\x89PNG\r\n\x1a\n")
@@ -276,7 +280,7 @@ def test_every_figure_has_a_caption(report_run):
     _, out = report_run
     report = json.loads((out / "report.json").read_text())
     assert set(report["figures"]) == {"graph", "paths", "coordination", "position", "attitude", "lyapunov",
-                                      "sigma_sweep", "delta_sweep", "forces", "v3_jumps", "load"}
+                                      "sigma_sweep", "delta_sweep", "forces", "v3_jumps", "load", "actuators"}
     for f in report["figures"].values():
         assert len(f["caption"]) > 60 and "Look at" in f["caption"], f["file"]
 
@@ -391,3 +395,21 @@ def test_every_sweep_point_of_the_report_ran(report_run):
     rows = sweeps["sigma"] + sweeps["delta"]
     assert len(rows) == len(SIGMAS) + len(DELTAS), len(rows)
     assert all(r["status"] == "ok" for r in rows), [r["reason"] for r in rows]
+
+
+def test_the_actuators_section_is_the_side_by_side_run_in_words_and_a_figure(page, report_run):
+    root, _, report = page
+    _, out = report_run
+    side = json.loads((out / "simulation-vehicle" / "summary.json").read_text())
+    section = report["actuators"]
+    assert section["main"] is False and "side-by-side" in section["statement"]
+    # one line per agent, each naming how long its actuators were saturated (REMUS 100 cannot follow the paper's law)
+    agents = side["actuators"]["agents"]
+    assert len(section["lines"]) == len(agents) == 3
+    for line, agent in zip(section["lines"], agents):
+        assert line.startswith(f"actuators of agent {agent['agent']} (")
+        assert "none saturated" not in line
+    items = [li for li in root.find_all("li") if li.children and str(li.children[0]).startswith("actuators of agent")]
+    assert [li.children[0] for li in items] == section["lines"]
+    (fig,) = [f for f in root.find_all("figure") if f.attrs.get("id") == "fig_actuators"]
+    assert fig.elements("figcaption")
