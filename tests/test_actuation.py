@@ -422,3 +422,104 @@ def test_a_sweep_row_carries_the_actuators_columns(tmp_path, capsys):
     residual = {float(r["actuation.eps"]): float(r["allocation_residual_max"]) for r in rows}
     assert all(float(r["saturated_fraction_max"]) == 0.0 for r in rows)
     assert residual[1e-3] > residual[1e-6] > 0  # the eps bias grows with eps
+
+
+# ----- certified-region against a closed form -------------------------------------------
+
+SPHERE = """name = "sphere"
+mass = {m}
+inertia = [{I}, {I}, {I}]
+r_g = [0.0, 0.0, 0.0]
+r_b = [0.0, 0.0, 0.0]
+weight = 100.0
+buoyancy = 100.0
+added_mass = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+linear_damping = [{d}, {d}, {d}, {d}, {d}, {d}]
+quadratic_damping = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+[limits]
+force = [{L}, 1e6, 1e6]
+moment = [1e6, 1e6, 1e6]
+speed = 1.0
+"""
+
+ALONE = """name = "alone"
+[[agent]]
+vehicle = "sphere.toml"
+eta0 = [0, 0, 0, 0, 0, 0]
+offset = [0, 0, 0]
+[gains]
+k_e1 = {k_e1}
+k_e2 = 1.0
+k_ev = {k_ev}
+[quantizer.measurement]
+kind = "none"
+[quantizer.input]
+kind = "none"
+[reference]
+position = ["0", "0", "0"]
+attitude = ["0", "0", "0"]
+[simulation]
+duration = 1.0
+dt = 0.001
+[actuation]
+model = "vehicle"
+eps = 1e-12
+"""
+
+
+def _closed_form_c_star(m, I, d, k_e1, k_ev, L):
+    """c* of one vehicle ``M = diag(m, m, m, I, I, I)``, ``g = 0``, linear
+    damping ``d``, at rest on a fixed reference, quantizers off, only surge
+    limited (|X| <= L), linearized at zero error (derived by hand):
+    ``alpha_v1 = -k_e1 e1`` (18), ``alpha_dot_v1 = -k_e1 nu1``, ``C(nu) nu`` is
+    second order, so ``X = a e1_x + b e_vx`` with ``a = m k_e1^2 - d k_e1``,
+    ``b = d - m k_e1 - k_ev``. On ``Omega(c)``, ``|e1| <= sqrt(2 c / w)``
+    (``w = min(m, I) k_e1^2``) and ``|e_vx| <= sqrt(2 c / m)``, independently:
+    ``max |X| = (|a| / sqrt(w) + |b| / sqrt(m)) sqrt(2 c)``, which is L at
+    ``c* = L^2 / (2 (|a| / sqrt(w) + |b| / sqrt(m))^2)``."""
+    a, b = m * k_e1 ** 2 - d * k_e1, d - m * k_e1 - k_ev
+    w = min(m, I) * k_e1 ** 2
+    return L ** 2 / (2 * (abs(a) / np.sqrt(w) + abs(b) / np.sqrt(m)) ** 2)
+
+
+@pytest.mark.parametrize("L", [1e-1, 1e-2, 1e-3])
+def test_c_star_of_a_hand_built_vehicle_is_its_closed_form(tmp_path, L):
+    """The optimizer's c* against the closed form. The linearization drops
+    terms of second order in the errors (|error| <= 2e-2 at L = 0.1), whose
+    relative size is below 1e-5 here; 1e-4 leaves room for the optimizer's
+    tolerance on the boundary (bisected to 1e-12 relative)."""
+    m, I, d, k_e1, k_ev = 10.0, 2.0, 3.0, 0.5, 4.0
+    (tmp_path / "sphere.toml").write_text(SPHERE.format(m=m, I=I, d=d, L=L))
+    (tmp_path / "alone.toml").write_text(ALONE.format(k_e1=k_e1, k_ev=k_ev))
+    sc = load_scenario(str(tmp_path / "alone.toml"))
+    region = CertifiedRegion(sc)
+    c_star, z, which, _ = region.minimize(np.random.default_rng(1), 4, 2000)
+    expected = _closed_form_c_star(m, I, d, k_e1, k_ev, L)
+    assert region.describe(which)[1] == "X_surrogate"
+    assert abs(c_star / expected - 1) <= 1e-4, (c_star, expected)
+
+
+@pytest.mark.slow
+def test_a_run_started_at_99_percent_of_c_star_never_saturates(brov_ledger, brov_formation):
+    """The scenario's start, its formation errors scaled so that the gauge
+    is 0.99 c* (V1 and Vn are quadratic in them), on the slow manifold
+    (nu0 = alpha(x0)): its 60 s run never drives a thruster to a limit."""
+    import casadi as ca
+    from auvsym.closed_loop import FleetClosedLoop
+    c_star = _c_star(brov_ledger)
+    region = CertifiedRegion(brov_formation)
+    loop = FleetClosedLoop(brov_formation)
+    x0 = loop.initial_state.reshape(-1, 12).copy()
+    slots = np.array([a.offset for a in brov_formation.agents])  # the reference is at the origin at t = 0
+    e1 = x0[:, 0:3] - slots
+    g0 = region.gauge_of(loop.initial_state)[0]
+    x0[:, 0:3] = slots + e1 * np.sqrt(0.99 * c_star / g0)
+    x, t = loop.x, loop.t
+    c, _ = loop.consensus(loop.errors(x, t)[0])
+    alpha = ca.Function("alpha", [x, t], [ca.vertcat(*loop.paper_alpha(x, t, c))])
+    x0[:, 6:12] = np.array(alpha(x0.reshape(-1), 0.0)).reshape(-1, 6)
+    g, V3, Vn = region.gauge_of(x0.reshape(-1))
+    assert g == pytest.approx(0.99 * c_star, rel=1e-6)  # the scenario's own e_v(0) ~ 1e-7 is not scaled
+    res = simulate(brov_formation, x0=x0.reshape(-1), save_every=20)
+    assert res.completed and np.all(res.data["saturated"] == 0)
+    assert all(a["saturated_fraction"] == 0 for agent in res.summary.actuators["agents"] for a in agent["actuators"])

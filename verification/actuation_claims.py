@@ -217,13 +217,16 @@ class CertifiedRegion:
     @functools.cached_property
     def solver(self):
         """IPOPT: ``min s`` s.t. ``s >= V3``, ``s >= w Vn``, ``sel . margins <= 0``
-        (`sel` a one-hot parameter: the agent, actuator and side)."""
+        (parameters: `sel` one-hot, the agent, actuator and side; `scale`,
+        the start's gauge inverted, so that the gauge is of order 1)."""
         p = self.parts
-        s, sel = ca.SX.sym("s"), ca.SX.sym("sel", p["margins"].numel())
-        g = ca.vertcat(s - p["V3"], s - self.node_weight * p["Vn"], ca.dot(sel, p["margins"]))
+        s, sel, scale = ca.SX.sym("s"), ca.SX.sym("sel", p["margins"].numel()), ca.SX.sym("scale")
+        # the gauge in units of the start's (`scale` = 1 / its gauge): IPOPT's tolerances are absolute
+        g = ca.vertcat(scale * (s - p["V3"]), scale * (s - self.node_weight * p["Vn"]), ca.dot(sel, p["margins"]))
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 150,
                 "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-8}
-        return ca.nlpsol("certified_region", "ipopt", {"x": ca.vertcat(p["z"], s), "p": sel, "f": s, "g": g}, opts)
+        return ca.nlpsol("certified_region", "ipopt", {"x": ca.vertcat(p["z"], s), "p": ca.vertcat(sel, scale),
+                                                         "f": scale * s, "g": g}, opts)
 
     def start(self, rng, scale, common=False):
         """A random decision vector with errors of size about `scale`; with
@@ -263,13 +266,43 @@ class CertifiedRegion:
         for which, z0 in jobs:
             sel = np.zeros(k)
             sel[which] = 1.0
-            sol = self.solver(x0=np.r_[z0, float(gauge(z0)[0])], p=sel, lbx=np.r_[lbz, -np.inf],
+            g0 = max(float(gauge(z0)[0]), 1e-300)
+            sol = self.solver(x0=np.r_[z0, g0], p=np.r_[sel, 1.0 / g0], lbx=np.r_[lbz, -np.inf],
                               ubx=np.r_[ubz, np.inf], lbg=[0, 0, -np.inf], ubg=[np.inf, np.inf, 0])
-            z = np.clip(np.array(sol["x"]).reshape(-1)[:-1], lbz, ubz)
+            z = self._outward(np.clip(np.array(sol["x"]).reshape(-1)[:-1], lbz, ubz), which)
+            if z is None:
+                continue
             gz, mz = float(gauge(z)[0]), np.array(margins(z)).reshape(-1)
             if mz.min() <= 0 and gz < best[0]:
                 best = (gz, z, int(np.argmin(mz)))
         return (*best, len(jobs))
+
+    def _outward(self, z, which):
+        """`z` with its errors scaled out by the least factor ``lam >= 1``
+        that brings margin `which` to 0 or below (IPOPT stops a constraint
+        tolerance inside it): bracketed by ``1 + 1e-12, 1e-11, ..., 1e-4``,
+        then bisected; None when no factor up to ``1 + 1e-4`` does: a point is
+        kept only where it saturates."""
+        _, margins = self.functions
+        n = 12 * self.n
+
+        def scaled(lam):
+            out = z.copy()
+            out[:n] *= lam
+            return out, float(np.array(margins(out)).reshape(-1)[which])
+
+        if scaled(1.0)[1] <= 0:
+            return z
+        lo = 1.0
+        for step in 10.0 ** np.arange(-12, -3):
+            if scaled(1 + step)[1] <= 0:
+                hi = 1 + step
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (lo, mid) if scaled(mid)[1] <= 0 else (mid, hi)
+                return scaled(hi)[0]
+            lo = 1 + step
+        return None
 
     def evaluate(self, pts):
         """``(gauge (N,), margins (N, 2 m n))`` of decision vectors `pts` (N rows)."""
