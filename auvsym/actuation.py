@@ -94,16 +94,22 @@ class ActuatorLayer:
         r = [math.inf if getattr(x, "rate_limit", None) is None else x.rate_limit * dt for x in self.actuators]
         return np.array(a), np.array(r)
 
-    def step_function(self, dt, size):
+    def step_function(self, dt, size, allocation=None):
         """``actuator_step(nu, q, u_prev) -> (force, u_cmd, u, residual, saturated, converged)``:
         one agent's allocation, actuator dynamics and applied force over one
         period `dt` (module docstring), the actuator vectors padded with
-        zeros to `size` >= m entries (a fleet of several vehicles keeps one layout)."""
+        zeros to `size` >= m entries (a fleet of several vehicles keeps one
+        layout). `allocation`: the exported controller's allocation
+        (`allocation_export`, e.g. its compiled C loaded with
+        ``casadi.external``) instead of the CasADi one."""
         m = self.m
         # MX, so that the allocation's branch (`auvsym.allocation`) stays a branch
         nu, q, u_prev = ca.MX.sym("nu", 6), ca.MX.sym("q", 6), ca.MX.sym("u_prev", size)
         lo, hi = self.ranges(nu)
-        u_cmd, residual, saturated, converged = self._allocate(self.B(nu), q, lo, hi)
+        if allocation is None:
+            u_cmd, residual, saturated, converged = self._allocate(self.B(nu), q, lo, hi)
+        else:
+            u_cmd, _, saturated, residual, converged = allocation(nu, q)
         a, r = self.lag(dt)
         old = u_prev[0:m]
         change = ca.DM(a) * (u_cmd - old)

@@ -105,10 +105,16 @@ class FleetStep:
         step runs in CasADi (``OFF``).
     libraries : list of str, optional
         Shared libraries that define the external controllers.
+    allocations : dict, optional
+        ``{vehicle digest: ca.Function}``: the exported controllers'
+        allocations (`auvsym.actuation.ActuatorLayer.allocation_export`,
+        the compiled C loaded with ``casadi.external`` from `libraries`)
+        under ``[actuation] model = "vehicle"``; a vehicle without one
+        allocates with the CasADi Function.
     """
 
     def __init__(self, scenario, controllers=None, controller_label="casadi", dt=None,
-                 integrator=None, duration=None, jit=None, libraries=None):
+                 integrator=None, duration=None, jit=None, libraries=None, allocations=None):
         self.scenario = scenario
         self.n = n = scenario.n
         jit = compiler_available() if jit is None else bool(jit)
@@ -134,6 +140,10 @@ class FleetStep:
         #: the actuator layer of each vehicle (`auvsym.actuation`), none under ideal actuation
         self.layers = actuator_layers(scenario)
         self.n_act = padded_size(scenario)
+        self.allocations = dict(allocations or {})
+        #: "c" where every vehicle's allocation is the compiled C, else "casadi" (None: ideal actuation)
+        self.allocation_label = (None if not self.layers else
+                                 "c" if set(self.layers) <= set(self.allocations) else "casadi")
         self.layout = lay = StateLayout(n, self.n_obs, m, m if self.loop.quantized else 0, self.distributed,
                                         self.n_act)
         self.slices, self.nz, self.nu, self.u_slices = lay.slices, lay.nz, lay.nu, lay.u_slices
@@ -208,7 +218,8 @@ class FleetStep:
         n, M, D = self.n, self.n_act, self.dynamics_slices
         agents = lambda name: ca.reshape(zd[D[name]], M, n)  # noqa: E731
         F, U_cmd, U, Res, Sat, Conv = self._group_apply(
-            lambda v: self.layers[v.digest].step_function(self.dt, M), [X[6:12, :], Q, agents("act")])
+            lambda v: self.layers[v.digest].step_function(self.dt, M, self.allocations.get(v.digest)),
+            [X[6:12, :], Q, agents("act")])
         f, wf = ca.SX.sym("f", 6), ca.SX.sym("wf", 6)
         applied = ca.Function("agent_applied_force", [f, wf], [applied_force(f, wf, self.scenario.disturbance)])
         sat, count, run, longest = (ca.SX.sym(v, M) for v in ("sat", "count", "run", "longest"))

@@ -35,6 +35,9 @@ class CompiledControllers:
     functions: tuple  #: one ca.Function per agent
     libraries: tuple  #: the distinct shared libraries (paths)
     per_agent: tuple  #: ``(prefix, library)`` per agent, to load them elsewhere
+    #: ``{vehicle digest: ca.Function}``: each vehicle's exported allocation, compiled, under
+    #: ``[actuation] model = "vehicle"`` with the paper's law (empty otherwise)
+    allocations: dict = dataclasses.field(default_factory=dict)
 
 
 def load(scenario):
@@ -98,7 +101,7 @@ def compile_controllers(scenario, build_dir=None, controller=None):
     scenario = load(scenario)
     controller = user_controller(controller)
     build = Path(build_dir) if build_dir is not None else _scratch_dir() / "controllers"
-    functions, per_agent, libraries = [None] * scenario.n, [None] * scenario.n, []
+    functions, per_agent, libraries, allocations = [None] * scenario.n, [None] * scenario.n, [], {}
     if controller is not None:
         groups = [(f"user-{controller.sha256[:24]}", f"auvsym_user_{controller.sha256[:12]}",
                    list(range(scenario.n)))]
@@ -118,7 +121,9 @@ def compile_controllers(scenario, build_dir=None, controller=None):
         libraries.append(so)
         for i in agents:
             functions[i], per_agent[i] = f, (gen.prefix, so)
-    return CompiledControllers(tuple(functions), tuple(sorted(libraries)), tuple(per_agent))
+        if gen.allocation is not None and controller is None:  # the library holds the vehicle's allocation too
+            allocations[scenario.agents[agents[0]].model.digest] = ca.external(gen.allocation.name(), so)
+    return CompiledControllers(tuple(functions), tuple(sorted(libraries)), tuple(per_agent), allocations)
 
 
 def simulate(plan, compiled=None, progress=None, notify=None):
@@ -168,10 +173,11 @@ def _labelled(result, user):
 def _controllers(plan, compiled, build_dir, notify):
     """The ``controllers`` and ``libraries`` arguments of the simulation of `plan`."""
     if not plan.compiled:
-        return {"controllers": None, "libraries": None}
+        return {"controllers": None, "libraries": None, "allocations": None}
     if compiled is None:
         if notify:
             notify("compiling the controllers" if plan.user is None
                    else f"compiling the controller ({plan.user.label})")
         compiled = compile_controllers(plan.scenario, build_dir, plan.user)
-    return {"controllers": list(compiled.functions), "libraries": list(compiled.libraries)}
+    return {"controllers": list(compiled.functions), "libraries": list(compiled.libraries),
+            "allocations": compiled.allocations}

@@ -50,7 +50,7 @@ class DivergenceError(AuvsymRuntimeError):
 
 def simulate(scenario, controllers=None, controller_label="casadi", duration=None, dt=None,
              integrator=None, save_every=None, chunk=2000, x0=None, progress=None, jit=None,
-             libraries=None, notify=None):
+             libraries=None, notify=None, allocations=None):
     """Simulate `scenario` (SPEC section 10).
 
     Parameters
@@ -83,6 +83,8 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     notify : callable, optional
         ``notify(text)`` for stage messages and the up-front estimate of a
         long run (e.g. to stderr).
+    allocations : dict, optional
+        See `auvsym.fleet_step.FleetStep` (the compiled allocations).
 
     Returns
     -------
@@ -106,7 +108,7 @@ def simulate(scenario, controllers=None, controller_label="casadi", duration=Non
     say(f"building the closed-loop step of {scenario.n} agents")
     with _private_dir("auvsym-jit-") as jit_dir:
         sim = FleetStep(scenario, controllers, controller_label, run.dt, run.integrator, run.duration,
-                        run.jit is not JitMode.OFF, libraries)
+                        run.jit is not JitMode.OFF, libraries, allocations)
         sim.jit_dir = jit_dir
         try:
             return _run(sim, scenario, run.steps, run.dt, run.save_every, chunk, x0, progress)

@@ -234,8 +234,8 @@ def actuators_section(scenario, step, acc, steps):
                            "saturated_fraction": float(count[i, k]) / steps if steps else 0.0,
                            "longest_saturated_s": float(longest[i, k]) * step.dt}
                           for k, a in enumerate(layer.actuators)]})
-    return {"model": "vehicle", "weights": list(scenario.actuation.weights), "eps": scenario.actuation.eps,
-            "agents": agents}
+    return {"model": "vehicle", "allocation": step.allocation_label, "weights": list(scenario.actuation.weights),
+            "eps": scenario.actuation.eps, "agents": agents}
 
 
 def describe_actuators(section):

@@ -13,6 +13,7 @@ import numpy as np
 
 import auvsym
 from auvsym.actuation import ActuatorLayer
+from auvsym.actuators import Propeller
 from auvsym.control_law import (DELTA_MAX, GAIN, GAINS, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
                                  operation_count)
 from auvsym.errors import AuvsymError
@@ -241,7 +242,7 @@ def _actuator_rows(layer):
     range at rest, or where it depends on the speed (a propeller) that rule."""
     rows = []
     for a in layer.actuators:
-        if a.kind == "propeller":
+        if isinstance(a, Propeller):  # its thrust range moves with the advance speed
             rng = f"[thrust(nu, -{a.rpm_max:g} rpm), thrust(nu, {a.rpm_max:g} rpm)] (depends on the speed)"
         else:
             lo, hi = (float(ca.DM(v)) for v in a.command_range(ca.DM.zeros(6)))

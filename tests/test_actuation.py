@@ -523,3 +523,17 @@ def test_a_run_started_at_99_percent_of_c_star_never_saturates(brov_ledger, brov
     res = simulate(brov_formation, x0=x0.reshape(-1), save_every=20)
     assert res.completed and np.all(res.data["saturated"] == 0)
     assert all(a["saturated_fraction"] == 0 for agent in res.summary.actuators["agents"] for a in agent["actuators"])
+
+
+@needs_cc
+def test_the_loop_flies_the_exported_c_allocation_and_it_gives_the_same_run(brov_formation):
+    from auvsym import runs
+    compiled = runs.compile_controllers(brov_formation)
+    assert set(compiled.allocations) == {a.model.digest for a in brov_formation.agents}
+    common = dict(controllers=list(compiled.functions), libraries=list(compiled.libraries), controller_label="c",
+                  duration=0.5, save_every=1)
+    with_c = simulate(brov_formation, allocations=compiled.allocations, **common)
+    with_vm = simulate(brov_formation, jit=False, **common)
+    assert with_c.summary.actuators["allocation"] == "c" and with_vm.summary.actuators["allocation"] == "casadi"
+    for key in ("u_cmd", "u", "force", "nu", "residual"):
+        assert np.array_equal(with_c.data[key], with_vm.data[key]), key
