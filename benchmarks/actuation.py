@@ -10,7 +10,9 @@
 * ``c_law_ns``, ``c_allocation_ns``, ``c_law_and_allocation_ns``: the
   exported controller of ``bluerov2-formation`` (`auvsym.codegen`) in a C
   loop (``bench_allocation.c``, the generated code's flags), for forces
-  inside the thrusters' limits and for forces most of which saturate;
+  (uniform per channel up to 5, 60 and 400 N or N m) inside the thrusters'
+  limits, saturating some of them (3.6 of 8 on average) and most of them
+  (6.9 of 8);
 * ``certified_region_s``: wall time of ``certified-region`` at verify's
   default budget (10^4 samples, 8 starts) on ``bluerov2-formation``.
 
@@ -63,7 +65,7 @@ def c_figures(scenario, repeats):
     run_compiler([*C_FLAGS, inc, str(Path(__file__).parent / "bench_allocation.c"), str(work / "api.o"),
                   str(work / "gen.o"), "-o", str(exe), "-lm"])
     out = {}
-    for label, scale in (("inside", 5.0), ("saturating", 400.0)):
+    for label, scale in (("inside", 5.0), ("some_saturating", 60.0), ("saturating", 400.0)):
         lines = subprocess.run([str(exe), "200000", str(repeats), str(scale)], capture_output=True, text=True,
                                check=True).stdout.split("\n")
         rows = [[float(v) for v in ln.split()] for ln in lines if ln.strip()]
