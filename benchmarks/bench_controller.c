@@ -19,28 +19,9 @@
 #include <time.h>
 
 #include "auvsym_controller_api.h"
+#include "bench_common.h"
 
 #define N_INPUTS 1024
-
-static double now_ns(void) {
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec * 1e9 + (double)t.tv_nsec;
-}
-
-static uint64_t lcg_state = 0x2545F4914F6CDD1DULL;
-
-static double uniform(double lo, double hi) { /* Knuth's MMIX LCG, top 53 bits */
-    lcg_state = lcg_state * 6364136223846793005ULL + 1442695040888963407ULL;
-    return lo + (hi - lo) * (double)(lcg_state >> 11) * (1.0 / 9007199254740992.0);
-}
-
-static void fill(double* x, int n, double scale) {
-    int i;
-    for (i = 0; i < n; ++i) {
-        x[i] = uniform(-scale, scale);
-    }
-}
 
 static void varied_inputs(auvsym_controller_input* in) {
     int k;
