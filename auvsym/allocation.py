@@ -13,23 +13,33 @@ fewer than m independent columns (8 thrusters, 6 DOF).
 
 Method
 ------
-An exact primal active-set method (Nocedal and Wright, *Numerical
-Optimization*, 2nd ed., Algorithm 16.3) for the box-constrained QP
-``min 1/2 u' H u + g' u``, ``H = (W B)' (W B) + eps I``,
-``g = -(W B)' W tau_q``, written as CasADi SX expressions with a fixed
-number of iterations (`default_iterations`): every iteration is computed;
-once the optimum is reached, the ones after it change no command's status
-and only refine ``u`` at rounding level (a Newton step of size ~ 0). Each
-iteration finds the step to the minimizer over the free commands, the
-others held at their bounds (``H_FF p_F = -grad_F``, by an LDL'
-factorization of the masked, positive definite ``H``: no pivoting, no square
-root), steps towards that minimizer as far as the box allows
-(fixing the first commands it meets at their bounds), and, after a full
-step, frees the first fixed command whose multiplier has the wrong sign
-(beyond the rounding scale of its gradient, `MULTIPLIER_RTOL`). The start is
-the unconstrained minimizer clipped to the box. The result is the exact
-minimizer (up to rounding) once the active set is right: no tolerance on
-the objective or on a step.
+The box-constrained QP ``min 1/2 u' H u + g' u``, ``H = (W B)' (W B) + eps
+I``, ``g = -(W B)' W tau_q``, written as CasADi SX expressions, in three
+stages, each run only when the one before did not end at the minimizer
+(``Function.conditional``: branches in the generated C, no loop):
+
+1. the unconstrained minimizer ``-H^-1 g`` (an LDL' factorization of the
+   positive definite ``H``: no pivoting, no square root). Strictly inside
+   the box it is the answer (the problem is strictly convex and no limit is
+   active), and an unsaturated call costs this one solve;
+2. up to `default_iterations` steps of the primal-dual active set method
+   (Hintermueller, Ito and Kunisch, *SIAM J. Optim.* 13(3), 2002,
+   `_pdas_step`): the minimizer with the commands of the current sets held
+   at their bounds (``H_FF u_F = -(g_F + H_FA u_A)``, LDL' of the masked
+   ``H``), then the sets from its multipliers. When the sets repeat, the
+   point satisfies the KKT conditions: it is the exact minimizer (up to
+   rounding), whatever the number of commands that saturate, usually in two
+   or three steps. The method is not guaranteed to settle for every ``H``,
+   so
+3. should it not, up to as many steps of an exact primal active-set method
+   (Nocedal and Wright, *Numerical Optimization*, 2nd ed., Algorithm 16.3),
+   which cannot cycle, from the primal-dual point clipped to the box. Each
+   step finds the minimizer over the free commands, steps towards it as far
+   as the box allows (fixing the first commands it meets), and, after a
+   full step, frees the first fixed command whose multiplier has the wrong
+   sign (beyond the rounding scale of its gradient, `MULTIPLIER_RTOL`).
+
+No stage has a tolerance on the objective or on a step.
 
 Why not CasADi's ``qrqp``: it code-generates without heap too (CASADI-NOTES),
 but on an 8 x 8 problem of this form (``B`` of standard normal entries,
@@ -38,18 +48,11 @@ but on an 8 x 8 problem of this form (``B`` of standard normal entries,
 from the true minimizer); the method here is tested against
 ``scipy.optimize.lsq_linear`` instead (tests/test_allocation.py). Each of its
 parts is SX: its generated C is straight-line arithmetic with ``fmin``,
-``fmax``, ``fabs`` and one ``sqrt`` (the residual's norm) and one branch
-(below): no heap, no loop, a bounded cost per call (all iterations run when
-a limit is reached).
+``fmax``, ``fabs`` and one ``sqrt`` (the residual's norm), and the branches
+between the stages and steps: no heap, no loop, a bounded cost per call.
 
-When the unconstrained minimizer lies strictly inside the box it is the
-answer (the problem is strictly convex and no limit is active): the Function
-computes it first and runs the iterations only when a command reaches a
-limit (``Function.conditional``: a branch in the generated C, so an
-unsaturated call costs the one LDL' solve).
-
-When the iteration bound is reached before the optimum (the last iteration
-still fixed or freed a command), the output ``converged`` is 0: the command
+When the iteration bound of the last stage is reached before the optimum
+(its last step still fixed or freed a command), the output ``converged`` is 0: the command
 ``u`` returned is then feasible (inside the box) and no worse than the
 start, but not the minimizer. Callers must read the flag; it is never a
 silent wrong answer.
@@ -88,9 +91,10 @@ class AllocationError(AuvsymError):
 
 
 def default_iterations(m):
-    """The iteration bound for `m` actuators: ``m + 2``.
+    """The iteration bound of each stage for `m` actuators: ``m + 2``.
 
-    The primal active-set method changes one command's status per iteration
+    The primal-dual steps usually settle in two or three. The primal
+    active-set method, the fallback, changes one command's status per iteration
     (or several at once, when they reach their bounds together); starting
     from the clipped unconstrained minimizer it needs about one iteration
     per saturated actuator plus one, and rarely frees one it fixed. The
@@ -169,39 +173,83 @@ def _step(problem, u, grad, at_lo, at_hi):
     return u, grad, at_lo, at_hi, done
 
 
+def _chain(name, params, state, step, n_iter):
+    """``f(params..., state..., done) -> (state..., done)``: up to `n_iter`
+    calls of ``step(params..., state...) -> (state..., done)``, each run only
+    while the one before has not set ``done`` (nested ``Function.conditional``:
+    the C stops there). `params` and `state` are ``(name, sparsity)`` pairs."""
+    spec = [*params, *state, ("done", ca.Sparsity.dense(1, 1))]
+    sym = lambda: [ca.MX.sym(v, sp) for v, sp in spec]  # noqa: E731
+    S = sym()
+    then = ca.Function(f"{name}_stop", S, S[len(params):])  # done: nothing more
+    for k in reversed(range(n_iter)):
+        S = sym()
+        go_on = ca.Function(f"{name}_{k + 1}", S, then(*S[:len(params)], *step(*S[:-1])))
+        then = ca.Function.conditional(f"{name}_until_{k + 1}", [go_on], then)
+        S = sym()
+        then = ca.Function(f"{name}_from_{k + 1}", S, then(S[-1], *S))
+    return then
+
+
+def _pdas_step(H, g, lo, hi, at_lo, at_hi):
+    """One step of the primal-dual active set method (Hintermueller, Ito and
+    Kunisch, SIAM J. Optim. 13(3), 2002) for the box QP: the minimizer with
+    the commands of the sets held at their bounds, then the sets from its
+    multipliers ``mu = H u + g`` (``c = diag(H)``): ``(u, at_lo, at_hi, done)``,
+    done when the sets are unchanged (then ``u`` satisfies the KKT conditions:
+    it is the minimizer)."""
+    free = 1 - at_lo - at_hi
+    fixed = at_lo * lo + at_hi * hi
+    p = _face_step(H, H @ fixed + g, free)
+    u = fixed + free * p
+    mu = H @ u + g
+    c = ca.diag(H)
+    new_lo = (mu + c * (lo - u)) > 0
+    new_hi = ((mu + c * (hi - u)) < 0) * (1 - new_lo)
+    done = ca.logic_and(ca.sum1(ca.fabs(new_lo - at_lo)) == 0, ca.sum1(ca.fabs(new_hi - at_hi)) == 0)
+    return ca.fmin(ca.fmax(u, lo), hi), new_lo, new_hi, done
+
+
 def _active_set(B, tau, lo, hi, free, H, g, n_iter, name, io):
-    """The active-set iterations from ``u_free`` as a Function of
-    ``(B, tau_q, u_min, u_max, u_free)``: at most `n_iter` of `_step`, each
-    run only while the one before did not reach the optimum (a chain of
-    ``Function.conditional``: the C stops at the optimum)."""
+    """The iterations from ``u_free`` as a Function of ``(B, tau_q, u_min,
+    u_max, u_free)``: up to `n_iter` primal-dual active set steps
+    (`_pdas_step`, a few where many commands saturate at once), and, should
+    they not settle, up to `n_iter` steps of the primal active-set method
+    (`_step`), which cannot cycle, from their point clipped to the box; each
+    step run only while the one before did not reach the optimum (`_chain`)."""
     m = free.numel()
     Hs, ra, gs = ca.SX.sym("H", m, m), ca.SX.sym("row_abs", m), ca.SX.sym("g", m)
     u, grad, at_lo, at_hi = (ca.SX.sym(v, m) for v in ("u", "grad", "at_lo", "at_hi"))
-    problem = (Hs, ra, gs, lo, hi)
-    step = ca.Function(f"{name}_iteration", [Hs, ra, gs, lo, hi, u, grad, at_lo, at_hi],
-                       list(_step(problem, u, grad, at_lo, at_hi)))
-    done = ca.SX.sym("done")
-    state = [Hs, ra, gs, lo, hi, u, grad, at_lo, at_hi, done]
-    names = ["H", "row_abs", "g", "u_min", "u_max", "u", "grad", "at_lo", "at_hi", "done"]
-    then = ca.Function(f"{name}_stop", state, [u, grad, at_lo, at_hi, done])  # at the optimum: nothing more
-    for k in reversed(range(n_iter)):
-        S = [ca.MX.sym(v, x.sparsity()) for v, x in zip(names, state)]
-        nxt = step(*S[:9])
-        go_on = ca.Function(f"{name}_iteration_{k + 1}", S, then(*S[:5], *nxt))
-        then = ca.Function.conditional(f"{name}_until_{k + 1}", [go_on], then)
-        S = [ca.MX.sym(v, x.sparsity()) for v, x in zip(names, state)]
-        then = ca.Function(f"{name}_from_{k + 1}", S, then(S[-1], *S))
+    dense = lambda v, r=m, c=1: (v, ca.Sparsity.dense(r, c))  # noqa: E731
+    # the primal-dual steps: params (H, g, lo, hi), state (u, at_lo, at_hi)
+    pd_step = ca.Function(f"{name}_pdas_step", [Hs, gs, lo, hi, u, at_lo, at_hi],
+                          list(_pdas_step(Hs, gs, lo, hi, at_lo, at_hi)))
+    pdas = _chain(f"{name}_pdas", [dense("H", m, m), dense("g"), dense("u_min"), dense("u_max")],
+                  [dense("u"), dense("at_lo"), dense("at_hi")], pd_step, n_iter)
+    # the primal steps: params (H, row_abs, g, lo, hi), state (u, grad, at_lo, at_hi)
+    pr_step = ca.Function(f"{name}_iteration", [Hs, ra, gs, lo, hi, u, grad, at_lo, at_hi],
+                          list(_step((Hs, ra, gs, lo, hi), u, grad, at_lo, at_hi)))
+    primal = _chain(f"{name}_primal", [dense("H", m, m), dense("row_abs"), dense("g"), dense("u_min"),
+                                       dense("u_max")],
+                    [dense("u"), dense("grad"), dense("at_lo"), dense("at_hi")], pr_step, n_iter)
     at_lo0 = free <= lo
     at_hi0 = (free >= hi) * (1 - at_lo0)
-    u0 = ca.fmin(ca.fmax(free, lo), hi)
-    start = ca.Function(f"{name}_start", [B, tau, lo, hi, free],
-                        [H, ca.sum2(ca.fabs(H)), g, u0, H @ u0 + g, at_lo0, at_hi0])
+    start = ca.Function(f"{name}_start", [B, tau, lo, hi, free], [H, ca.sum2(ca.fabs(H)), g, at_lo0, at_hi0])
     uf, tf = ca.SX.sym("u", m), ca.SX.sym("tau", 6)
     finish = ca.Function(f"{name}_finish", [B, tf, lo, hi, uf], [ca.logic_or(uf <= lo, uf >= hi),
                                                                     ca.norm_2(B @ uf - tf)])
     X = [ca.MX.sym(v, x.sparsity()) for v, x in zip(io["name_in"], (B, tau, lo, hi, free))]
-    Hm, ram, gm, um, gradm, alm, ahm = start(*X)
-    u_end, _, _, _, done_end = then(Hm, ram, gm, X[2], X[3], um, gradm, alm, ahm, 0)
+    Hm, ram, gm, alm, ahm = start(*X)
+    u1, lo1, hi1, done1 = pdas(Hm, gm, X[2], X[3], ca.fmin(ca.fmax(X[4], X[2]), X[3]), alm, ahm, 0)
+    # not settled: the primal method from the primal-dual point, its sets those of the box it touches
+    P = [ca.MX.sym(v, sp) for v, sp in (dense("H", m, m), dense("row_abs"), dense("g"), dense("u_min"),
+                                         dense("u_max"), dense("u"))]
+    a0 = P[5] <= P[3]
+    h0 = (P[5] >= P[4]) * (1 - a0)
+    out = primal(*P[:5], P[5], P[0] @ P[5] + P[2], a0, h0, 0)
+    fallback = ca.Function(f"{name}_fallback", P, [out[0], out[4]])
+    keep = ca.Function(f"{name}_settled", P, [P[5], ca.MX(1)])
+    u_end, done_end = ca.Function.conditional(f"{name}_settle", [fallback], keep)(done1, Hm, ram, gm, X[2], X[3], u1)
     saturated, residual = finish(X[0], X[1], X[2], X[3], u_end)
     return ca.Function(f"{name}_active_set", X, [u_end, residual, saturated, done_end], io["name_in"], io["name_out"])
 
