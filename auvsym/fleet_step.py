@@ -304,6 +304,8 @@ class FleetStep:
         # |e1_i| as the record's `_agent_norms` forms it (the same expression, the same bits)
         e1_norm = ca.Function("agent_e1_norm", [e1], [ca.norm_2(e1)]).map(n, "serial")(E1)
         flag = ca.mmax(self._sanity().map(n, "serial")(X, ca.vertcat(Tau, Ev), e1_norm))
+        if self.n_act:  # a non-finite allocation is divergence too (its commands are clipped into the box)
+            flag = ca.fmax(flag, _not_finite(ca.vertcat(act["u_cmd"], act["residual"])))
         zd_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, k + 1, ca.vec(Peak), ca.vec(Sw),
                              _first_flag(zd[D["bad"]], k, flag), zd[D["params"]],
                              *[act[name] for name in ("act", "sat_count", "sat_run", "sat_longest", "residual_max",
@@ -599,6 +601,12 @@ def _sparse(matrix):
     cols, rows = np.nonzero(matrix.T)  # column-major, the order of a DM's nonzeros
     return ca.DM(ca.Sparsity.triplet(matrix.shape[0], matrix.shape[1], rows.tolist(), cols.tolist()),
                  matrix[rows, cols])
+
+
+def _not_finite(v):
+    """1 where the vector `v` holds a NaN or an infinity (its sum's magnitude
+    is then not <= DBL_MAX: `out_of_bounds`' test), else 0."""
+    return ca.logic_not(ca.fabs(ca.sum1(v)) <= _DBL_MAX)
 
 
 def _first_flag(bad, k, flag):

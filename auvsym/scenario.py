@@ -30,7 +30,8 @@ from .validation import REQUIRED, TableReader, check_name
 from .vehicle import load_vehicle, resolve_vehicle
 
 __all__ = ["check_horizon", "Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
-           "ObserverSettings", "SimulationSettings", "Disturbance", "ActuationSettings", "ACTUATION_MODELS", "Scenario",
+           "ObserverSettings", "SimulationSettings", "Disturbance", "ActuationSettings", "ACTUATION_MODELS", "WEIGHT_RANGE",
+           "EPS_RANGE", "Scenario",
            "load_scenario", "builtin_scenarios", "scenario_to_toml", "validated", "INTEGRATORS"]
 
 _DATA = Path(__file__).parent / "data" / "scenarios"
@@ -98,6 +99,14 @@ class Disturbance:
 
 #: The values of ``[actuation] model`` (SPEC section 13).
 ACTUATION_MODELS = ("ideal", "vehicle")
+#: The allocation's weights a file may give. The allocation factors ``(W B)'
+#: (W B) + eps I`` without pivoting: a spread of weights beyond 1e12 (squared
+#: in it) leaves it at the end of double precision (1e12 made it NaN).
+WEIGHT_RANGE = (1e-6, 1e6)
+#: The allocation's regularization a file may give: below, it is lost in the
+#: rounding of ``(W B)' (W B)``; above, it outweighs the force it allocates
+#: (|W B|^2 is of order 1 to 10 for the built-in vehicles).
+EPS_RANGE = (1e-12, 1e-2)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -450,16 +459,19 @@ def _actuation(r, agents):
     default = ActuationSettings()
     settings = ActuationSettings(
         model=at.string("model", default.model, choices=ACTUATION_MODELS),
-        weights=at.vector("weights", 6, list(default.weights), nonneg=True),
-        eps=at.number("eps", default.eps, check=_positive, reason="must be positive"))
-    if any(w <= 0 for w in settings.weights):
-        raise at.error("weights", list(settings.weights), "must be positive")
+        weights=at.vector("weights", 6, list(default.weights)),
+        eps=at.number("eps", default.eps, check=lambda x: EPS_RANGE[0] <= x <= EPS_RANGE[1],
+                      reason=f"must be in [{EPS_RANGE[0]:g}, {EPS_RANGE[1]:g}]"))
+    if not all(WEIGHT_RANGE[0] <= w <= WEIGHT_RANGE[1] for w in settings.weights):
+        raise at.error("weights", list(settings.weights),
+                       f"each must be in [{WEIGHT_RANGE[0]:g}, {WEIGHT_RANGE[1]:g}]")
     if not settings.ideal:
         for k, agent in enumerate(agents):
             if not agent.model.flown_actuators:
-                raise at.error("model", settings.model,
-                               f"agent {k + 1}'s vehicle {agent.vehicle!r} has no [[actuator]] tables and no "
-                               "[limits] box to fly")
+                what = ("its [limits] box has no positive limit" if agent.model.limits
+                        else "it has no [[actuator]] tables and no [limits] box")
+                raise at.error("model", settings.model, f"agent {k + 1}'s vehicle {agent.vehicle!r} cannot be "
+                                                        f"flown: {what}")
     at.finish()
     return settings
 

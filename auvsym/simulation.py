@@ -352,4 +352,6 @@ def _diagnose(sim, col):
                 return i + 1, "its controller's force tau is no longer a finite number"
             if not np.isfinite(d["e_v"][0, i]).all():
                 return i + 1, "its controller's output e_v is no longer a finite number"
+            if "u_cmd" in d and not (np.isfinite(d["u_cmd"][0, i]).all() and np.isfinite(d["residual"][0, i]).all()):
+                return i + 1, "the allocation of its quantized command to its actuators is no longer a finite number"
     return 0, "a recorded fleet quantity (a Lyapunov function or an error metric) is no longer finite"

@@ -253,7 +253,7 @@ def _actuator_rows(layer):
 
 def allocation_texts(prefix, layer, alloc):
     """The template pieces of the allocation's API and test bench (empty under ideal actuation)."""
-    keys = ("ALLOCATION_H", "ALLOCATION_C", "ALLOCATION_COLUMNS", "ALLOCATION_BENCH")
+    keys = ("ALLOCATION_H", "ALLOCATION_C", "ALLOCATION_COLUMNS", "ALLOCATION_BENCH", "ALLOCATION_DOC")
     if layer is None:
         return dict.fromkeys(keys, "")
     P, G, m = prefix, prefix.upper(), layer.m
@@ -296,7 +296,10 @@ def allocation_texts(prefix, layer, alloc):
              f"            write_vec(out, b.u, {m});\n            write_vec(out, b.tau_applied, 6);\n"
              f"            write_vec(out, b.saturated, {m});\n            write_vec(out, &b.residual, 1);\n"
              f"            fprintf(out, \",%d\", s);\n        }}")
-    return {"ALLOCATION_H": h.rstrip("\n"), "ALLOCATION_C": c.rstrip("\n"), "ALLOCATION_COLUMNS": columns, "ALLOCATION_BENCH": bench}
+    doc = (f" * Each row then also holds the allocation of its tau (without the input quantizer) at its nu:\n"
+           f" * u[{m}], tau_applied[6], saturated[{m}], residual and allocation_status ({P}_allocate's);\n"
+           f" * a status that is not OK counts as a failing row too.")
+    return {"ALLOCATION_DOC": doc, "ALLOCATION_H": h.rstrip("\n"), "ALLOCATION_C": c.rstrip("\n"), "ALLOCATION_COLUMNS": columns, "ALLOCATION_BENCH": bench}
 
 
 def _actuation_manifest(scenario, prefix, layer, alloc):

@@ -51,7 +51,11 @@ def test_the_paper_scenarios_keep_the_papers_ideal_actuation():
 @pytest.mark.parametrize("table, key, value", [
     ('[actuation]\nmodel = "real"\n', "actuation.model", "real"),
     ('[actuation]\nmodel = "vehicle"\neps = 0\n', "actuation.eps", "0"),
+    ('[actuation]\nmodel = "vehicle"\neps = 1e-320\n', "actuation.eps", "1e-320"),
+    ('[actuation]\nmodel = "vehicle"\neps = 0.5\n', "actuation.eps", "0.5"),
     ('[actuation]\nmodel = "vehicle"\nweights = [1, 1, 1, 0, 1, 1]\n', "actuation.weights", "0"),
+    ('[actuation]\nmodel = "vehicle"\nweights = [1e12, 1, 1, 1, 1, 1]\n', "actuation.weights", "1000000000000.0"),
+    ('[actuation]\nmodel = "vehicle"\nweights = [1, 1, 1, 1, 1, -1]\n', "actuation.weights", "-1"),
     ('[actuation]\nmodel = "vehicle"\ngain = 2\n', "actuation.gain", "2"),
 ])
 def test_a_bad_actuation_table_names_the_key_and_the_value(tmp_path, table, key, value):
@@ -537,3 +541,18 @@ def test_the_loop_flies_the_exported_c_allocation_and_it_gives_the_same_run(brov
     assert with_c.summary.actuators["allocation"] == "c" and with_vm.summary.actuators["allocation"] == "casadi"
     for key in ("u_cmd", "u", "force", "nu", "residual"):
         assert np.array_equal(with_c.data[key], with_vm.data[key]), key
+
+
+def test_an_allocation_that_is_not_finite_is_divergence_never_a_quiet_run(brov_formation):
+    """Weights a file may not give (validation refuses them) make the
+    factorization NaN; a Scenario built in Python skips that validation, and
+    the run then diverges at step 0 naming the allocation, instead of
+    flying clipped NaN commands and reporting no saturation."""
+    import dataclasses
+    from auvsym.scenario import ActuationSettings
+    from auvsym.simulation import DivergenceError
+    bad = dataclasses.replace(brov_formation, actuation=ActuationSettings("vehicle", (1e12, 1, 1, 1, 1, 1), 1e-6))
+    with pytest.raises(DivergenceError) as err:
+        simulate(bad, duration=0.05)
+    d = err.value.result.summary.diverged
+    assert d.t == 0.0 and d.agent == 1 and "allocation" in d.what

@@ -254,7 +254,7 @@ class CertifiedRegion:
         g, m = self.evaluate(pts)
         best = (math.inf, None, None)
         jobs = []
-        broken = np.flatnonzero(m.min(axis=1) <= 0)
+        broken = np.flatnonzero(~(m.min(axis=1) > 0))  # NaN saturates: never a pass
         for idx in broken[np.argsort(g[broken])]:
             which = int(np.argmin(m[idx]))
             if sum(1 for w, _ in jobs if w == which) < starts:
@@ -273,7 +273,7 @@ class CertifiedRegion:
             if z is None:
                 continue
             gz, mz = float(gauge(z)[0]), np.array(margins(z)).reshape(-1)
-            if mz.min() <= 0 and gz < best[0]:
+            if not mz.min() > 0 and gz < best[0]:
                 best = (gz, z, int(np.argmin(mz)))
         return (*best, len(jobs))
 
@@ -291,15 +291,15 @@ class CertifiedRegion:
             out[:n] *= lam
             return out, float(np.array(margins(out)).reshape(-1)[which])
 
-        if scaled(1.0)[1] <= 0:
+        if not scaled(1.0)[1] > 0:
             return z
         lo = 1.0
         for step in 10.0 ** np.arange(-12, -3):
-            if scaled(1 + step)[1] <= 0:
+            if not scaled(1 + step)[1] > 0:
                 hi = 1 + step
                 for _ in range(40):
                     mid = 0.5 * (lo + hi)
-                    lo, hi = (lo, mid) if scaled(mid)[1] <= 0 else (mid, hi)
+                    lo, hi = (lo, mid) if not scaled(mid)[1] > 0 else (mid, hi)
                 return scaled(hi)[0]
             lo = 1 + step
         return None
@@ -407,7 +407,7 @@ def check_certified_region(scenario, theorem, checks, rng, samples, starts, cont
     pts = region.samples(rng, c_star, samples)
     gauge, _ = region.functions
     g, m = region.evaluate(pts)
-    bad = np.flatnonzero(np.min(m, axis=1) <= 0)
+    bad = np.flatnonzero(~(np.min(m, axis=1) > 0))  # a NaN margin is a violation
     missed = ""
     if bad.size:  # the optimizer missed these: the smallest gauge among them bounds c*
         k = bad[np.argmin(g[bad])]

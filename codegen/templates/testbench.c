@@ -8,6 +8,7 @@
  * stops the run with exit status 2 and its line number. Writes one row per
  * input: status, tau[6], e_v[6], alpha[6], with 17 significant digits (exact
  * round trip of doubles); exit status 1 if any row's status is not OK.
+@ALLOCATION_DOC@
  *
  * usage: @PREFIX@_testbench INPUT.csv [OUTPUT.csv]
  */
