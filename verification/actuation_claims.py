@@ -419,7 +419,8 @@ def check_certified_region(scenario, theorem, checks, rng, samples, starts, cont
             f"realizable{missed}")
     if z_opt is not None:
         agent, name, side = region.describe(which)
-        base += f"; at c* agent {agent}'s {name} reaches its {side}imum"
+        where = "at c*" if c_star < cap else f"at the nearest saturating state found (gauge {c_opt:.6g})"
+        base += f"; {where} agent {agent}'s {name} reaches its {side}imum"
     cx = Counterexample(c_star=c_star, V3_ult=float("nan") if level is None else level,
                         **({} if z_opt is None else {"z": z_opt, "gauge": float(gauge(z_opt)[0])}))
     if level is None:
