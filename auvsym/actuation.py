@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from .actuators import command_ranges, effectiveness, extra_force
-from .allocation import allocation_function
+from .allocation import allocation_function, free_minimizer
 
 __all__ = ["ActuatorLayer", "actuator_layers", "padded_size"]
 
@@ -76,12 +76,9 @@ class ActuatorLayer:
         return self._allocate(self.B(nu), tau_q, lo, hi)
 
     def u_free(self, nu, tau_q):
-        """The allocation's minimizer without limits, ``(B'W'WB + eps I)^-1 B'W'W tau_q``
-        (m,): the allocation's result whenever it lies strictly inside the limits."""
-        W = ca.diag(ca.DM(self.weights))
-        WB = W @ self.B(nu)
-        H = WB.T @ WB + self.eps * ca.DM.eye(self.m)
-        return ca.solve(H, WB.T @ (W @ tau_q))
+        """The allocation's minimizer without limits (`auvsym.allocation.free_minimizer`),
+        (m,), for SX `nu` and `tau_q`: its result whenever it lies strictly inside the limits."""
+        return free_minimizer(self.B(nu), tau_q, self.weights, self.eps)
 
     def force(self, nu, u):
         """The generalized force of the actuator state `u` at `nu`: ``B(nu) u`` plus the fins' drag, (6,)."""

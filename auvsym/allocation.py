@@ -64,7 +64,7 @@ import numpy as np
 from .errors import AuvsymError
 
 __all__ = ["DEFAULT_EPS", "DEFAULT_WEIGHTS", "MULTIPLIER_RTOL", "default_iterations",
-           "allocation_function", "AllocationError"]
+           "allocation_function", "free_minimizer", "AllocationError"]
 
 #: The regularization ``eps`` of the allocation (``eps |u|^2``), in the
 #: units of ``|W tau|^2 / |u|^2``. It trades two errors. For an attainable
@@ -254,6 +254,21 @@ def _active_set(B, tau, lo, hi, free, H, g, n_iter, name, io):
     return ca.Function(f"{name}_active_set", X, [u_end, residual, saturated, done_end], io["name_in"], io["name_out"])
 
 
+def _problem(B, tau_q, w, eps):
+    """``(H, g)`` of the allocation's QP: ``H = (W B)' (W B) + eps I``, ``g = -(W B)' W tau_q``."""
+    WB = ca.diag(ca.DM(w)) @ B
+    return WB.T @ WB + eps * ca.SX.eye(B.size2()), -WB.T @ (ca.DM(w) * tau_q)
+
+
+def free_minimizer(B, tau_q, weights=None, eps=DEFAULT_EPS):
+    """The allocation's minimizer without limits, ``-H^-1 g`` (module
+    docstring), as the allocation computes it (the same LDL'), for SX `B`
+    (6 x m) and `tau_q` (6): the allocation returns it whenever it lies
+    strictly inside the limits."""
+    H, g = _problem(B, tau_q, _weights(weights), eps)
+    return _ldl_solve(H, -g)
+
+
 def _weights(weights):
     w = np.asarray(DEFAULT_WEIGHTS if weights is None else weights, dtype=float).reshape(-1)
     if w.shape != (6,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
@@ -296,9 +311,7 @@ def allocation_function(m, weights=None, eps=DEFAULT_EPS, iterations=None, name=
         raise AllocationError(f"iterations must be a positive integer, got {iterations!r}")
     B, tau = ca.SX.sym("B", 6, m), ca.SX.sym("tau_q", 6)
     lo, hi = ca.SX.sym("u_min", m), ca.SX.sym("u_max", m)
-    WB = ca.diag(ca.DM(w)) @ B
-    H = WB.T @ WB + eps * ca.SX.eye(m)
-    g = -WB.T @ (ca.DM(w) * tau)
+    H, g = _problem(B, tau, w, eps)
     u_free = _ldl_solve(H, -g)
     io = dict(name_in=["B", "tau_q", "u_min", "u_max", "u_free"], name_out=["u", "residual", "saturated", "converged"])
     free = ca.SX.sym("u_free", m)

@@ -68,9 +68,7 @@ def out_of_bounds(x, u, e1_norm):
     # a NaN or an infinity anywhere makes the sum NaN or infinite, and then
     # |sum| <= DBL_MAX false: a comparison CasADi cannot fold (x - x == 0 it
     # folds to the constant 1, which would never flag a NaN)
-    total = ca.sum1(x) + ca.sum1(u)
-    finite = ca.fabs(total) <= _DBL_MAX
-    return ca.logic_or(ca.logic_or(ca.logic_not(finite), e1_norm > SANITY["e1"]),
+    return ca.logic_or(ca.logic_or(_not_finite_sum(ca.sum1(x) + ca.sum1(u)), e1_norm > SANITY["e1"]),
                        ca.logic_or(ca.norm_2(x[6:12]) > SANITY["nu"], ca.fabs(x[4]) >= PITCH_LIMIT))
 
 
@@ -603,10 +601,14 @@ def _sparse(matrix):
                  matrix[rows, cols])
 
 
+def _not_finite_sum(total):
+    """1 where `total`, a sum, is NaN or infinite (some term was), else 0."""
+    return ca.logic_not(ca.fabs(total) <= _DBL_MAX)
+
+
 def _not_finite(v):
-    """1 where the vector `v` holds a NaN or an infinity (its sum's magnitude
-    is then not <= DBL_MAX: `out_of_bounds`' test), else 0."""
-    return ca.logic_not(ca.fabs(ca.sum1(v)) <= _DBL_MAX)
+    """1 where the vector `v` holds a NaN or an infinity (`_not_finite_sum` of its sum), else 0."""
+    return _not_finite_sum(ca.sum1(v))
 
 
 def _first_flag(bad, k, flag):

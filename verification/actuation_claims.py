@@ -199,6 +199,13 @@ class CertifiedRegion:
         return (ca.Function("gauge", [p["z"]], [g, p["V3"], p["Vn"]]),
                 ca.Function("margins", [p["z"]], [p["margins"]]))
 
+    @functools.cached_property
+    def _both(self):
+        """``gauge_and_margins(z) -> (g, margins)``: one evaluation of the closed loop for both."""
+        p = self.parts
+        return ca.Function("gauge_and_margins", [p["z"]],
+                           [ca.fmax(p["V3"], self.node_weight * p["Vn"]), p["margins"]])
+
     def bounds(self):
         """``(lbz, ubz)``: t on the horizon, theta and phi in [-1, 1], the
         attitude errors within `e2_max`, the rest free."""
@@ -306,10 +313,8 @@ class CertifiedRegion:
 
     def evaluate(self, pts):
         """``(gauge (N,), margins (N, 2 m n))`` of decision vectors `pts` (N rows)."""
-        gauge, margins = self.functions
-        N = pts.shape[0]
-        return (np.array(gauge.map(N, "thread", 2)(pts.T)[0]).reshape(-1),
-                np.array(margins.map(N, "thread", 2)(pts.T)).T)
+        g, m = self._both.map(pts.shape[0], "thread", 2)(pts.T)
+        return np.array(g).reshape(-1), np.array(m).T
 
     def samples(self, rng, c, size):
         """`size` decision vectors with gauge in (0, c]: random errors scaled so
