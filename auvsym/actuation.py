@@ -55,7 +55,11 @@ class ActuatorLayer:
         self.m = len(self.actuators)
         self.weights = tuple(float(w) for w in settings.weights)
         self.eps = float(settings.eps)
-        self._allocate = allocation_function(self.m, self.weights, self.eps, name="allocate")
+        nu = ca.SX.sym("nu", 6)
+        B = effectiveness(self.actuators, nu)
+        #: ``B`` when it does not depend on ``nu`` (thrusters), else None
+        self.constant_B = None if ca.depends_on(B, nu) else np.array(ca.evalf(B))
+        self._allocation = allocation_function(self.m, self.weights, self.eps, name="allocate", B=self.constant_B)
 
     @property
     def names(self):
@@ -73,7 +77,9 @@ class ActuatorLayer:
     def allocate(self, nu, tau_q):
         """``(u, residual, saturated, converged)`` of the allocation at `nu` (`auvsym.allocation`)."""
         lo, hi = self.ranges(nu)
-        return self._allocate(self.B(nu), tau_q, lo, hi)
+        if self.constant_B is not None:  # folded into the allocation's code
+            return self._allocation(tau_q, lo, hi)
+        return self._allocation(self.B(nu), tau_q, lo, hi)
 
     def u_free(self, nu, tau_q):
         """The allocation's minimizer without limits (`auvsym.allocation.free_minimizer`),
@@ -104,7 +110,7 @@ class ActuatorLayer:
         nu, q, u_prev = ca.MX.sym("nu", 6), ca.MX.sym("q", 6), ca.MX.sym("u_prev", size)
         lo, hi = self.ranges(nu)
         if allocation is None:
-            u_cmd, residual, saturated, converged = self._allocate(self.B(nu), q, lo, hi)
+            u_cmd, residual, saturated, converged = self.allocate(nu, q)
         else:
             u_cmd, _, saturated, residual, converged = allocation(nu, q)
         a, r = self.lag(dt)

@@ -210,47 +210,63 @@ def _pdas_step(H, g, lo, hi, at_lo, at_hi):
     return ca.fmin(ca.fmax(u, lo), hi), new_lo, new_hi, done
 
 
-def _active_set(B, tau, lo, hi, free, H, g, n_iter, name, io):
-    """The iterations from ``u_free`` as a Function of ``(B, tau_q, u_min,
-    u_max, u_free)``: up to `n_iter` primal-dual active set steps
-    (`_pdas_step`, a few where many commands saturate at once), and, should
-    they not settle, up to `n_iter` steps of the primal active-set method
-    (`_step`), which cannot cycle, from their point clipped to the box; each
-    step run only while the one before did not reach the optimum (`_chain`)."""
+def _active_set(inputs, B, tau, lo, hi, free, H, g, n_iter, name, io):
+    """The iterations from ``u_free`` as a Function of ``(*inputs, u_free)``
+    (`inputs`: the allocation's SX inputs, ``B`` among them unless it is a
+    constant): up to `n_iter` primal-dual active set steps (`_pdas_step`, a
+    few where many commands saturate at once), and, should they not settle,
+    up to `n_iter` steps of the primal active-set method (`_step`), which
+    cannot cycle, from their point clipped to the box; each step run only
+    while the one before did not reach the optimum (`_chain`). A constant
+    ``B`` makes ``H`` a constant of each step, so that its structural zeros
+    (thrusters that share no degree of freedom) fold out of the masked
+    factorization."""
     m = free.numel()
-    Hs, ra, gs = ca.SX.sym("H", m, m), ca.SX.sym("row_abs", m), ca.SX.sym("g", m)
-    u, grad, at_lo, at_hi = (ca.SX.sym(v, m) for v in ("u", "grad", "at_lo", "at_hi"))
+    constant = not ca.depends_on(H, ca.vertcat(*[ca.vec(x) for x in inputs]))
     dense = lambda v, r=m, c=1: (v, ca.Sparsity.dense(r, c))  # noqa: E731
+    gs = ca.SX.sym("g", m)
+    u, grad, at_lo, at_hi = (ca.SX.sym(v, m) for v in ("u", "grad", "at_lo", "at_hi"))
+    if constant:  # H and its row sums are constants of the steps, not parameters
+        Hs, ra, h_sym, ra_sym, h_spec, ra_spec = H, ca.sum2(ca.fabs(H)), [], [], [], []
+    else:
+        Hs, ra = ca.SX.sym("H", m, m), ca.SX.sym("row_abs", m)
+        h_sym, ra_sym, h_spec, ra_spec = [Hs], [ra], [dense("H", m, m)], [dense("row_abs")]
     # the primal-dual steps: params (H, g, lo, hi), state (u, at_lo, at_hi)
-    pd_step = ca.Function(f"{name}_pdas_step", [Hs, gs, lo, hi, u, at_lo, at_hi],
+    pd_step = ca.Function(f"{name}_pdas_step", [*h_sym, gs, lo, hi, u, at_lo, at_hi],
                           list(_pdas_step(Hs, gs, lo, hi, at_lo, at_hi)))
-    pdas = _chain(f"{name}_pdas", [dense("H", m, m), dense("g"), dense("u_min"), dense("u_max")],
+    pdas = _chain(f"{name}_pdas", [*h_spec, dense("g"), dense("u_min"), dense("u_max")],
                   [dense("u"), dense("at_lo"), dense("at_hi")], pd_step, n_iter)
     # the primal steps: params (H, row_abs, g, lo, hi), state (u, grad, at_lo, at_hi)
-    pr_step = ca.Function(f"{name}_iteration", [Hs, ra, gs, lo, hi, u, grad, at_lo, at_hi],
+    pr_step = ca.Function(f"{name}_iteration", [*h_sym, *ra_sym, gs, lo, hi, u, grad, at_lo, at_hi],
                           list(_step((Hs, ra, gs, lo, hi), u, grad, at_lo, at_hi)))
-    primal = _chain(f"{name}_primal", [dense("H", m, m), dense("row_abs"), dense("g"), dense("u_min"),
-                                       dense("u_max")],
+    primal = _chain(f"{name}_primal", [*h_spec, *ra_spec, dense("g"), dense("u_min"), dense("u_max")],
                     [dense("u"), dense("grad"), dense("at_lo"), dense("at_hi")], pr_step, n_iter)
     at_lo0 = free <= lo
     at_hi0 = (free >= hi) * (1 - at_lo0)
-    start = ca.Function(f"{name}_start", [B, tau, lo, hi, free], [H, ca.sum2(ca.fabs(H)), g, at_lo0, at_hi0])
-    uf, tf = ca.SX.sym("u", m), ca.SX.sym("tau", 6)
-    finish = ca.Function(f"{name}_finish", [B, tf, lo, hi, uf], [ca.logic_or(uf <= lo, uf >= hi),
-                                                                    ca.norm_2(B @ uf - tf)])
-    X = [ca.MX.sym(v, x.sparsity()) for v, x in zip(io["name_in"], (B, tau, lo, hi, free))]
-    Hm, ram, gm, alm, ahm = start(*X)
-    u1, lo1, hi1, done1 = pdas(Hm, gm, X[2], X[3], ca.fmin(ca.fmax(X[4], X[2]), X[3]), alm, ahm, 0)
+    mats = [] if constant else [H, ca.sum2(ca.fabs(H))]
+    start = ca.Function(f"{name}_start", [*inputs, free], [*mats, g, at_lo0, at_hi0])
+    uf = ca.SX.sym("u", m)
+    finish = ca.Function(f"{name}_finish", [*inputs, uf], [ca.logic_or(uf <= lo, uf >= hi),
+                                                          ca.norm_2(B @ uf - tau)])
+    X = [ca.MX.sym(v, x.sparsity()) for v, x in zip(io["name_in"], (*inputs, free))]
+    xlo, xhi = X[len(inputs) - 2], X[len(inputs) - 1]
+    S = start(*X)
+    Hm, ram = (S[0], S[1]) if not constant else (None, None)
+    gm, alm, ahm = S[-3:]
+    hm = [] if constant else [Hm]
+    u1, lo1, hi1, done1 = pdas(*hm, gm, xlo, xhi, ca.fmin(ca.fmax(X[-1], xlo), xhi), alm, ahm, 0)
     # not settled: the primal method from the primal-dual point, its sets those of the box it touches
-    P = [ca.MX.sym(v, sp) for v, sp in (dense("H", m, m), dense("row_abs"), dense("g"), dense("u_min"),
-                                         dense("u_max"), dense("u"))]
-    a0 = P[5] <= P[3]
-    h0 = (P[5] >= P[4]) * (1 - a0)
-    out = primal(*P[:5], P[5], P[0] @ P[5] + P[2], a0, h0, 0)
+    P = [ca.MX.sym(v, sp) for v, sp in (*h_spec, *ra_spec, dense("g"), dense("u_min"), dense("u_max"), dense("u"))]
+    Pg, Plo, Phi, Pu = P[-4:]
+    a0 = Pu <= Plo
+    h0 = (Pu >= Phi) * (1 - a0)
+    Hu = (ca.DM(ca.evalf(H)) if constant else P[0]) @ Pu
+    out = primal(*P[:-1], Pu, Hu + Pg, a0, h0, 0)
     fallback = ca.Function(f"{name}_fallback", P, [out[0], out[4]])
-    keep = ca.Function(f"{name}_settled", P, [P[5], ca.MX(1)])
-    u_end, done_end = ca.Function.conditional(f"{name}_settle", [fallback], keep)(done1, Hm, ram, gm, X[2], X[3], u1)
-    saturated, residual = finish(X[0], X[1], X[2], X[3], u_end)
+    keep = ca.Function(f"{name}_settled", P, [Pu, ca.MX(1)])
+    mx_mats = [] if constant else [Hm, ram]
+    u_end, done_end = ca.Function.conditional(f"{name}_settle", [fallback], keep)(done1, *mx_mats, gm, xlo, xhi, u1)
+    saturated, residual = finish(*X[:-1], u_end)
     return ca.Function(f"{name}_active_set", X, [u_end, residual, saturated, done_end], io["name_in"], io["name_out"])
 
 
@@ -276,7 +292,7 @@ def _weights(weights):
     return w
 
 
-def allocation_function(m, weights=None, eps=DEFAULT_EPS, iterations=None, name="allocate"):
+def allocation_function(m, weights=None, eps=DEFAULT_EPS, iterations=None, name="allocate", B=None):
     """The allocation as a CasADi Function (module docstring).
 
     Parameters
@@ -292,14 +308,20 @@ def allocation_function(m, weights=None, eps=DEFAULT_EPS, iterations=None, name=
         ``default_iterations(m)``.
     name : str
         The Function's name (its C symbol).
+    B : array_like (6 x m), optional
+        A constant effectiveness (thrusters: ``B`` does not depend on
+        ``nu``). The Function then has no input ``B``, and ``H``, the
+        minimizer without limits (a constant matrix times ``tau_q``) and
+        the structural zeros of ``H`` fold into its code.
 
     Returns
     -------
     casadi.Function
         ``allocate(B (6 x m), tau_q (6), u_min (m), u_max (m)) -> (u (m),
         residual (1): |B u - tau_q|, saturated (m): 1 where u is at a limit,
-        converged (1): 1 if the optimum was reached within the bound)``.
-        Requires ``u_min < u_max`` elementwise (not checked by the Function).
+        converged (1): 1 if the optimum was reached within the bound)``,
+        without the input ``B`` when `B` is given. Requires ``u_min <
+        u_max`` elementwise (not checked by the Function).
     """
     if not isinstance(m, (int, np.integer)) or isinstance(m, bool) or m < 1:
         raise AllocationError(f"m (the number of actuators) must be a positive integer, got {m!r}")
@@ -309,22 +331,30 @@ def allocation_function(m, weights=None, eps=DEFAULT_EPS, iterations=None, name=
     n_iter = default_iterations(m) if iterations is None else iterations
     if not isinstance(n_iter, (int, np.integer)) or isinstance(n_iter, bool) or n_iter < 1:
         raise AllocationError(f"iterations must be a positive integer, got {iterations!r}")
-    B, tau = ca.SX.sym("B", 6, m), ca.SX.sym("tau_q", 6)
-    lo, hi = ca.SX.sym("u_min", m), ca.SX.sym("u_max", m)
-    H, g = _problem(B, tau, w, eps)
+    tau, lo, hi = ca.SX.sym("tau_q", 6), ca.SX.sym("u_min", m), ca.SX.sym("u_max", m)
+    if B is None:
+        Bx = ca.SX.sym("B", 6, m)
+        inputs, names = [Bx, tau, lo, hi], ["B", "tau_q", "u_min", "u_max"]
+    else:
+        Bd = np.asarray(B, dtype=float)
+        if Bd.shape != (6, m) or not np.all(np.isfinite(Bd)):
+            raise AllocationError(f"B must be a finite 6 x {m} matrix, got shape {Bd.shape}")
+        Bx = ca.sparsify(ca.SX(ca.DM(Bd)))  # its zeros structural, so that they fold
+        inputs, names = [tau, lo, hi], ["tau_q", "u_min", "u_max"]
+    H, g = _problem(Bx, tau, w, eps)
     u_free = _ldl_solve(H, -g)
-    io = dict(name_in=["B", "tau_q", "u_min", "u_max", "u_free"], name_out=["u", "residual", "saturated", "converged"])
+    io = dict(name_in=[*names, "u_free"], name_out=["u", "residual", "saturated", "converged"])
     free = ca.SX.sym("u_free", m)
-    inside = ca.Function(f"{name}_inside", [B, tau, lo, hi, free],
-                         [free, ca.norm_2(B @ free - tau), ca.SX.zeros(m), ca.SX(1)], io["name_in"],
+    inside = ca.Function(f"{name}_inside", [*inputs, free],
+                         [free, ca.norm_2(Bx @ free - tau), ca.SX.zeros(m), ca.SX(1)], io["name_in"],
                          io["name_out"])
     # the iterations start from u_free, an input here so that the switch below computes it once
-    active = _active_set(B, tau, lo, hi, free, H, g, int(n_iter), name, io)
+    active = _active_set(inputs, Bx, tau, lo, hi, free, H, g, int(n_iter), name, io)
     # MX: the minimizer without limits, then one of the two, chosen at run time (a branch in the C)
-    Bm, taum, lom, him = ca.MX.sym("B", 6, m), ca.MX.sym("tau_q", 6), ca.MX.sym("u_min", m), ca.MX.sym("u_max", m)
-    um = ca.Function(f"{name}_free", [B, tau], [u_free], ["B", "tau_q"], ["u_free"])(Bm, taum)
+    X = [ca.MX.sym(v, x.sparsity()) for v, x in zip(names, inputs)]
+    um = ca.Function(f"{name}_free", inputs[:-2], [u_free], names[:-2], ["u_free"])(*X[:-2])
+    lom, him = X[-2], X[-1]
     strictly_inside = ca.mmin(ca.fmin(um - lom, him - um)) > 0
     switch = ca.Function.conditional(f"{name}_switch", [active], inside)
-    out = switch(strictly_inside, Bm, taum, lom, him, um)
-    return ca.Function(name, [Bm, taum, lom, him], out,
-                       ["B", "tau_q", "u_min", "u_max"], ["u", "residual", "saturated", "converged"])
+    out = switch(strictly_inside, *X, um)
+    return ca.Function(name, X, out, names, ["u", "residual", "saturated", "converged"])

@@ -49,10 +49,22 @@ def remus_geometry():
 GEOMETRIES = {"rov8": rov_geometry, "remus100": remus_geometry}
 
 
-@pytest.fixture(scope="module", params=sorted(GEOMETRIES))
+def constant_B(B, name="constant_B"):
+    """The allocation specialized to the constant `B` (thrusters), behind the
+    general signature (its input ``B`` unused) so that every test runs it."""
+    f = allocation_function(B.shape[1], B=B)
+    assert f.name_in() == ["tau_q", "u_min", "u_max"]
+    Bs, tau = ca.MX.sym("B", *B.shape), ca.MX.sym("tau_q", 6)
+    lo, hi = ca.MX.sym("u_min", B.shape[1]), ca.MX.sym("u_max", B.shape[1])
+    return ca.Function(name, [Bs, tau, lo, hi], f(tau, lo, hi))
+
+
+@pytest.fixture(scope="module", params=[*sorted(GEOMETRIES), "rov8, B folded in"])
 def geometry(request):
-    B, lo, hi, scale = GEOMETRIES[request.param]()
-    return request.param, B, lo, hi, scale, allocation_function(B.shape[1])
+    name = request.param.split(",")[0]
+    B, lo, hi, scale = GEOMETRIES[name]()
+    f = constant_B(B) if "folded" in request.param else allocation_function(B.shape[1])
+    return name, B, lo, hi, scale, f
 
 
 def reference(B, tau, lo, hi, eps=DEFAULT_EPS, weights=DEFAULT_WEIGHTS):
@@ -207,15 +219,16 @@ CC = shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc) on PATH: the generated C is not checked")
 
 
-@pytest.fixture(scope="module", params=sorted(GEOMETRIES))
+@pytest.fixture(scope="module", params=[*sorted(GEOMETRIES), "rov8, B folded in"])
 def generated(tmp_path_factory, request):
     """The allocation's C for a geometry, compiled with the exported
     controller's strict flags (``-ffp-contract=off``) into a shared library."""
     if CC is None:
         pytest.skip("no C compiler (cc) on PATH: the generated C is not checked")
-    B, lo, hi, scale = GEOMETRIES[request.param]()
-    out = tmp_path_factory.mktemp(f"allocation_c_{request.param}")
-    f = allocation_function(B.shape[1])
+    name = request.param.split(",")[0]
+    B, lo, hi, scale = GEOMETRIES[name]()
+    out = tmp_path_factory.mktemp(f"allocation_c_{name}")
+    f = constant_B(B, "allocate") if "folded" in request.param else allocation_function(B.shape[1])
     cg = ca.CodeGenerator("allocate.c", {"with_header": True, "verbose": False})
     cg.add(f)
     cg.generate(str(out) + "/")
