@@ -33,7 +33,8 @@ MAX_SAMPLES = 10 ** 8
 
 EXIT_CODES = """exit codes:
   0    done (verify, report: admissible: eq. (28) with lambda_2, delta uniqueness, sampled-data
-       stability at dt, P1 and P3, and eq. (54) under sampling and falsification)
+       stability at dt, P1, and eq. (54) under sampling and falsification; under
+       [actuation] model = "vehicle" also full-actuation, certified-region, certified-start)
   1    done, but not admissible (the paper's other findings are shown, not counted)
   2    bad input or usage: one line on stderr naming the file, key and value
        (also: an output directory in use by another run, a run too large to fit in memory)

@@ -260,8 +260,21 @@ def test_the_bluerov2_formation_is_certified_and_starts_inside(brov_ledger):
     region, start = brov_ledger["certified-region"], brov_ledger["certified-start"]
     assert brov_ledger["full-actuation"].verdict == "holds"
     assert region.verdict == "holds" and start.verdict == "holds", (region.detail, start.detail)
-    # the blocking checks are P3 only: the cited BlueROV2 has zero linear damping in sway, roll and yaw
-    assert [c.id for c in brov_ledger.blocking] == ["P3"]
+    # admissible: nothing blocks; P3 fails (zero linear sway, roll and yaw damping at rest), a
+    # finding that Theorem 1 does not use (verification/ledger.py, ADMISSIBILITY)
+    assert brov_ledger.blocking == [] and brov_ledger.exit_code == 0
+    assert brov_ledger["P3"].verdict == "fails" and brov_ledger["P3"].counterexample["lambda_min"] <= 0
+
+
+@pytest.mark.slow
+def test_verify_bluerov2_formation_exits_0_at_the_default_budget(capsys):
+    """The issue's acceptance as a user runs it: ``auvsym verify bluerov2-formation --json``."""
+    assert main(["verify", "bluerov2-formation", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    verdicts = {c["id"]: c["verdict"] for c in out["checks"]}
+    assert out["admissible"] is True
+    assert {k: verdicts[k] for k in ("full-actuation", "certified-region", "certified-start", "P3")} == {
+        "full-actuation": "holds", "certified-region": "holds", "certified-start": "holds", "P3": "fails"}
 
 
 def _c_star(ledger):

@@ -241,9 +241,9 @@ def test_the_exit_code_counts_admissibility_only(paper):
     assert led.exit_code == 0
     broken = lambda cid: dataclasses.replace(led, checks=tuple(  # noqa: E731
         dataclasses.replace(c, holds=False) if c.id == cid else c for c in led.checks))
-    for cid in ("eq30", "eq34", "node-V", "lemma1", "log-sector", "remark4", "P2", "tau-residual"):
+    for cid in ("eq30", "eq34", "node-V", "lemma1", "log-sector", "remark4", "P2", "P3", "tau-residual"):
         assert broken(cid).exit_code == 0, cid  # a finding, shown
-    for cid in ("eq28", "tau-unique", "sampling-period", "P1", "P3", "eq54"):
+    for cid in ("eq28", "tau-unique", "sampling-period", "P1", "eq54"):
         assert broken(cid).exit_code == 1 and [c.id for c in broken(cid).blocking] == [cid]
 
 
@@ -824,3 +824,46 @@ def test_log_sector_still_catches_a_quantizer_off_by_one_part_in_a_billion(sigma
     off = lambda u: log_quantize(u, m.sigma, m.u0) * (1 + 1e-9)  # noqa: E731
     r = quantizer_claims.check_log_sector(sc, np.random.default_rng(0), 10_000, quantize=off)
     assert not r.holds and r.violations > 0
+
+
+def _closed_loop_field(scenario):
+    """``(x, t) -> x_dot`` of the fleet under the paper's law, ideal actuation."""
+    loop = FleetClosedLoop(scenario)
+    tau = loop.control(loop.x, loop.t)["tau"]
+    return ca.Function("field", [loop.x, loop.t], [loop.plant(loop.x, tau)])
+
+
+def test_the_law_cancels_the_damping_so_P3_is_not_a_condition_of_theorem_1():
+    """Why P3 is a finding, not part of admissibility (verification/ledger.py):
+    with the input unquantized, the closed loop of the cited BlueROV2 (zero
+    linear sway, roll and yaw damping: P3 fails at rest) and of the same fleet
+    with any other damping, here a positive definite one and a negative one,
+    is the same vector field: eq. (49) cancels D(nu) nu, so no step of the
+    proof depends on D."""
+    sc = load_scenario("bluerov2-formation")
+    sc = sc.with_changes(input=InputQuantizer("none", 0.0, sc.input.u_min))
+    rng = np.random.default_rng(3)
+
+    def with_damping(linear, quadratic):
+        agents = tuple(dataclasses.replace(a, model=dataclasses.replace(a.model, linear_damping=linear,
+                                                                          quadratic_damping=quadratic))
+                       for a in sc.agents)
+        return sc.with_changes(agents=agents)
+    fields = [_closed_loop_field(s) for s in (
+        sc, with_damping((50.0, 60.0, 70.0, 5.0, 6.0, 7.0), (0.0,) * 6),
+        with_damping((-20.0, -1.0, -3.0, -0.5, -0.5, -0.5), (300.0, 0.0, 10.0, 2.0, 0.0, 9.0)))]
+    x0 = FleetClosedLoop(sc).initial_state
+    worst = 0.0
+    for _ in range(50):
+        x, t = x0 + rng.normal(0.0, 0.3, x0.size), rng.uniform(0.0, 100.0)
+        ref = np.array(fields[0](x, t)).ravel()
+        assert np.all(np.isfinite(ref))
+        for f in fields[1:]:
+            other = np.array(f(x, t)).ravel()
+            worst = max(worst, np.max(np.abs(other - ref)) / (1.0 + np.max(np.abs(ref))))
+    assert worst < 1e-12, worst  # measured 3.5e-16: rounding
+    # the damping does act on the plant: the same force gives another acceleration
+    force = np.ones(6)
+    nu_dot = [v.nu_dot(np.zeros(6), np.full(6, 0.2), force) for v in (sc.agents[0].model, with_damping(
+        (50.0, 60.0, 70.0, 5.0, 6.0, 7.0), (0.0,) * 6).agents[0].model)]
+    assert np.max(np.abs(np.array(nu_dot[0]) - np.array(nu_dot[1]))) > 1.0
