@@ -29,8 +29,10 @@ stages, each run only when the one before did not end at the minimizer
    ``H``), then the sets from its multipliers. When the sets repeat, the
    point satisfies the KKT conditions: it is the exact minimizer (up to
    rounding), whatever the number of commands that saturate, usually in two
-   or three steps. The method is not guaranteed to settle for every ``H``,
-   so
+   or three steps. For a constant ``B`` (thrusters) the step works on the
+   constant ``H^-1`` instead (`_pdas_step_inverse`): the fixed commands'
+   multipliers come out of its solve, without a product by ``H``. The
+   method is not guaranteed to settle for every ``H``, so
 3. should it not, up to as many steps of an exact primal active-set method
    (Nocedal and Wright, *Numerical Optimization*, 2nd ed., Algorithm 16.3),
    which cannot cycle, from the primal-dual point clipped to the box. Each
@@ -191,23 +193,46 @@ def _chain(name, params, state, step, n_iter):
     return then
 
 
-def _pdas_step(H, g, lo, hi, at_lo, at_hi):
-    """One step of the primal-dual active set method (Hintermueller, Ito and
-    Kunisch, SIAM J. Optim. 13(3), 2002) for the box QP: the minimizer with
-    the commands of the sets held at their bounds, then the sets from its
-    multipliers ``mu = H u + g`` (``c = diag(H)``): ``(u, at_lo, at_hi, done)``,
-    done when the sets are unchanged (then ``u`` satisfies the KKT conditions:
-    it is the minimizer)."""
-    free = 1 - at_lo - at_hi
-    fixed = at_lo * lo + at_hi * hi
-    p = _face_step(H, H @ fixed + g, free)
-    u = fixed + free * p
-    mu = H @ u + g
-    c = ca.diag(H)
+def _pdas_sets(c, mu, u, lo, hi, at_lo, at_hi):
+    """The primal-dual active set update from the point `u` and its
+    multipliers `mu` (``c = diag(H)``): ``(u clipped, at_lo, at_hi, done)``,
+    done when the sets are unchanged (then ``u`` satisfies the KKT
+    conditions: it is the minimizer)."""
     new_lo = (mu + c * (lo - u)) > 0
     new_hi = ((mu + c * (hi - u)) < 0) * (1 - new_lo)
     done = ca.logic_and(ca.sum1(ca.fabs(new_lo - at_lo)) == 0, ca.sum1(ca.fabs(new_hi - at_hi)) == 0)
     return ca.fmin(ca.fmax(u, lo), hi), new_lo, new_hi, done
+
+
+def _pdas_step(H, g, lo, hi, at_lo, at_hi):
+    """One step of the primal-dual active set method (Hintermueller, Ito and
+    Kunisch, SIAM J. Optim. 13(3), 2002) for the box QP: the minimizer with
+    the commands of the sets held at their bounds, then the sets from its
+    multipliers ``mu = H u + g`` (`_pdas_sets`)."""
+    free = 1 - at_lo - at_hi
+    fixed = at_lo * lo + at_hi * hi
+    p = _face_step(H, H @ fixed + g, free)
+    u = fixed + free * p
+    return _pdas_sets(ca.diag(H), H @ u + g, u, lo, hi, at_lo, at_hi)
+
+
+def _pdas_step_inverse(G, c, u_free, lo, hi, at_lo, at_hi):
+    """The step of `_pdas_step` for a constant ``H``, from its constant
+    inverse ``G = H^-1`` and ``u_free = -G g``: with the fixed set ``A``
+    held at ``b_A``, ``u = u_free - G_:A lam``, ``G_AA lam = (u_free -
+    b)_A`` (LDL' of the masked ``G``), and the multipliers are ``mu = -lam``
+    on ``A``, 0 on the free commands, without a product by ``H``."""
+    fixed = at_lo + at_hi
+    b = at_lo * lo + at_hi * hi
+    m = G.size1()
+    M = ca.SX(m, m)
+    for i in range(m):
+        M[i, i] = fixed[i] * G[i, i] + (1 - fixed[i])
+        for j in range(i):
+            M[i, j] = fixed[i] * fixed[j] * G[i, j]
+    lam = _ldl_solve(M, fixed * (u_free - b))  # exactly 0 on the free commands
+    u = ca.if_else(fixed, b, u_free - G @ lam)
+    return _pdas_sets(c, -lam, u, lo, hi, at_lo, at_hi)
 
 
 def _active_set(inputs, B, tau, lo, hi, free, H, g, n_iter, name, io):
@@ -231,10 +256,19 @@ def _active_set(inputs, B, tau, lo, hi, free, H, g, n_iter, name, io):
     else:
         Hs, ra = ca.SX.sym("H", m, m), ca.SX.sym("row_abs", m)
         h_sym, ra_sym, h_spec, ra_spec = [Hs], [ra], [dense("H", m, m)], [dense("row_abs")]
-    # the primal-dual steps: params (H, g, lo, hi), state (u, at_lo, at_hi)
-    pd_step = ca.Function(f"{name}_pdas_step", [*h_sym, gs, lo, hi, u, at_lo, at_hi],
-                          list(_pdas_step(Hs, gs, lo, hi, at_lo, at_hi)))
-    pdas = _chain(f"{name}_pdas", [*h_spec, dense("g"), dense("u_min"), dense("u_max")],
+    # the primal-dual steps: params (H, g, lo, hi), or (u_free, lo, hi) for a constant H; state (u, at_lo, at_hi)
+    if constant:
+        Hd = np.array(ca.evalf(H))
+        first = ca.SX.sym("u_free", m)
+        pd_step = ca.Function(f"{name}_pdas_step", [first, lo, hi, u, at_lo, at_hi],
+                              list(_pdas_step_inverse(ca.SX(ca.DM(np.linalg.inv(Hd))), ca.SX(ca.DM(np.diag(Hd))),
+                                                      first, lo, hi, at_lo, at_hi)))
+        first_spec = dense("u_free")
+    else:
+        pd_step = ca.Function(f"{name}_pdas_step", [Hs, gs, lo, hi, u, at_lo, at_hi],
+                              list(_pdas_step(Hs, gs, lo, hi, at_lo, at_hi)))
+        first_spec = dense("g")
+    pdas = _chain(f"{name}_pdas", [*h_spec, first_spec, dense("u_min"), dense("u_max")],
                   [dense("u"), dense("at_lo"), dense("at_hi")], pd_step, n_iter)
     # the primal steps: params (H, row_abs, g, lo, hi), state (u, grad, at_lo, at_hi)
     pr_step = ca.Function(f"{name}_iteration", [*h_sym, *ra_sym, gs, lo, hi, u, grad, at_lo, at_hi],
@@ -254,7 +288,8 @@ def _active_set(inputs, B, tau, lo, hi, free, H, g, n_iter, name, io):
     Hm, ram = (S[0], S[1]) if not constant else (None, None)
     gm, alm, ahm = S[-3:]
     hm = [] if constant else [Hm]
-    u1, lo1, hi1, done1 = pdas(*hm, gm, xlo, xhi, ca.fmin(ca.fmax(X[-1], xlo), xhi), alm, ahm, 0)
+    u1, lo1, hi1, done1 = pdas(*hm, X[-1] if constant else gm, xlo, xhi, ca.fmin(ca.fmax(X[-1], xlo), xhi), alm,
+                               ahm, 0)
     # not settled: the primal method from the primal-dual point, its sets those of the box it touches
     P = [ca.MX.sym(v, sp) for v, sp in (*h_spec, *ra_spec, dense("g"), dense("u_min"), dense("u_max"), dense("u"))]
     Pg, Plo, Phi, Pu = P[-4:]
