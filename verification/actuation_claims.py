@@ -72,6 +72,9 @@ ENVELOPE_TIMES = 201
 #: rad: the search domain of the attitude errors (each component); ``c*``
 #: is capped so that ``Omega(c*)`` lies inside it (``|e2| <= sqrt(2 V2)``).
 E2_MAX = 1.0
+#: Times of the reference (evenly over the horizon) at which `CertifiedRegion.minimize`
+#: restarts IPOPT from the best point it found.
+POLISH_TIMES = 9
 #: ``|u| ~ sqrt(u^2 + SMOOTH_ABS^2)`` in the quantizers' bounds: larger than
 #: ``|u|``, so the error set searched is a superset.
 SMOOTH_ABS = 1e-9
@@ -253,9 +256,9 @@ class CertifiedRegion:
         `z`. First `samples` random states with gauges up to the domain's
         (`samples`), then IPOPT from the saturating ones of smallest gauge,
         up to `starts` for each margin that samples break first, plus two
-        random starts per margin (one on the consensus manifold, `start`)."""
-        gauge, margins = self.functions
-        lbz, ubz = self.bounds()
+        random starts per margin (one on the consensus manifold, `start`),
+        then the polish: the best point so far at `POLISH_TIMES` times of the
+        reference."""
         k = self.parts["margins"].numel()
         pts = self.samples(rng, 0.5 * self.e2_max ** 2, samples)
         g, m = self.evaluate(pts)
@@ -271,18 +274,35 @@ class CertifiedRegion:
         jobs += [(which, self.start(rng, scale, common)) for common in (False, True)
                  for which, scale in enumerate(log_uniform(rng, 1e-2, 1e1, k))]
         for which, z0 in jobs:
-            sel = np.zeros(k)
-            sel[which] = 1.0
-            g0 = max(float(gauge(z0)[0]), 1e-300)
-            sol = self.solver(x0=np.r_[z0, g0], p=np.r_[sel, 1.0 / g0], lbx=np.r_[lbz, -np.inf],
-                              ubx=np.r_[ubz, np.inf], lbg=[0, 0, -np.inf], ubg=[np.inf, np.inf, 0])
-            z = self._outward(np.clip(np.array(sol["x"]).reshape(-1)[:-1], lbz, ubz), which)
-            if z is None:
-                continue
-            gz, mz = float(gauge(z)[0]), np.array(margins(z)).reshape(-1)
-            if not mz.min() > 0 and gz < best[0]:
-                best = (gz, z, int(np.argmin(mz)))
-        return (*best, len(jobs))
+            best = min(best, self._solve(which, z0), key=lambda b: b[0])
+        # the polish: the best point at other times of the reference (the vehicles at other headings
+        # relative to the errors), where the search above, local in t, leaves lower minima (seeds 0
+        # and 1 of the BlueROV2 formation stopped 7 % and 1 % above the lowest one found)
+        polish = []
+        if best[1] is not None:
+            for t in np.linspace(0.0, self.horizon, POLISH_TIMES):
+                z0 = best[1].copy()
+                z0[12 * self.n] = t
+                polish.append((best[2], z0))
+        for which, z0 in polish:
+            best = min(best, self._solve(which, z0), key=lambda b: b[0])
+        return (*best, len(jobs) + len(polish))
+
+    def _solve(self, which, z0):
+        """IPOPT from `z0` for margin `which`: ``(gauge, z, margin index)`` of the
+        saturating point it ends at (`_outward`), or ``(inf, None, None)``."""
+        gauge, margins = self.functions
+        lbz, ubz = self.bounds()
+        sel = np.zeros(self.parts["margins"].numel())
+        sel[which] = 1.0
+        g0 = max(float(gauge(z0)[0]), 1e-300)
+        sol = self.solver(x0=np.r_[z0, g0], p=np.r_[sel, 1.0 / g0], lbx=np.r_[lbz, -np.inf],
+                          ubx=np.r_[ubz, np.inf], lbg=[0, 0, -np.inf], ubg=[np.inf, np.inf, 0])
+        z = self._outward(np.clip(np.array(sol["x"]).reshape(-1)[:-1], lbz, ubz), which)
+        if z is None:
+            return (math.inf, None, None)
+        gz, mz = float(gauge(z)[0]), np.array(margins(z)).reshape(-1)
+        return (gz, z, int(np.argmin(mz))) if not mz.min() > 0 else (math.inf, None, None)
 
     def _outward(self, z, which):
         """`z` with its errors scaled out by the least factor ``lam >= 1``
