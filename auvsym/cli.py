@@ -21,6 +21,7 @@ from .files import json_text
 from .validation import printable
 from .integrators import INTEGRATORS
 from .run_plan import DEFAULTS, ControllerSource
+from .plant_integration import describe_integration
 from .summary import describe_actuators
 
 __all__ = ["main", "EXIT_OK", "EXIT_FINDING", "EXIT_USAGE", "EXIT_RUNTIME"]
@@ -294,8 +295,10 @@ def cmd_simulate(args):
         for line in channel_load.describe(s.communication, s.actuation):
             print(f"  {line}")
         print(f"  V3 jumps: {s.v3_jumps['sentence']}")
-    for line in describe_actuators(s.actuators):
+    for line in describe_integration(s.integration) + describe_actuators(s.actuators):
         print(f"  {line}")
+    if s.integration is not None and s.integration.get("within") is False:
+        print(f"auvsym: warning: {describe_integration(s.integration)[0]}", file=sys.stderr)
     print(f"  written to {plan.out}/ (trajectory.npz, trajectory.csv, summary.json)")
     return EXIT_OK
 

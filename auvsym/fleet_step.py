@@ -33,11 +33,12 @@ import numpy as np
 
 from .chaining import apply_grouped, chain
 from .chaining import blocks as in_blocks
-from .closed_loop import (FleetClosedLoop, agent_e1_dot, agent_errors, agent_lyapunov_terms, agent_rhs,
+from .closed_loop import (FleetClosedLoop, agent_e1_dot, agent_errors, agent_lyapunov_terms,
                           applied_force, edge_terms)
 from .control_law import GAIN
 from .kinematics import PITCH_LIMIT
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
+from .plant_integration import agent_rhs_function, plant_step
 from .run_plan import JitMode, check_integrator, jit_mode
 from . import channel_load, lyapunov_jumps
 from .actuation import actuator_layers, padded_size
@@ -121,6 +122,8 @@ class FleetStep:
         self.duration = float(duration if duration is not None else scenario.simulation.duration)
         self.integrator = integrator or scenario.simulation.integrator
         check_integrator(self.integrator)
+        #: fixed plant steps per control period (`auvsym.plant_integration`); None under an adaptive plugin
+        self.substeps = scenario.simulation.plant_substeps(self.dt) if self.integrator in FIXED_STEP else None
         self.jit = jit_mode(jit, self.integrator)  # the whole chunk, with or without C controllers
         self.controller_label = controller_label
         self.loop = FleetClosedLoop(scenario, controllers)
@@ -236,17 +239,9 @@ class FleetStep:
         return {k: (v if k == "force" else ca.vec(v)) for k, v in out.items()}
 
     def _agent_plant(self, vehicle):
-        """One agent's plant over one period: ``plant(x_i, force_i) -> x_i_next``."""
-        xs, fs = ca.SX.sym("xs", 12), ca.SX.sym("fs", 6)
-        opts = dict(INTEGRATOR_OPTIONS[self.integrator], simplify=True)
-        integ = ca.integrator("agent_plant", self.integrator, {"x": xs, "p": fs, "ode": self._agent_rhs(vehicle)(xs, fs)},
-                              0.0, self.dt, opts).expand()
-        return ca.Function("agent_plant", [xs, fs], [integ(x0=xs, p=fs)["xf"]])
-
-    def _agent_rhs(self, vehicle):
-        """One agent's plant right-hand side, eqs. (1) and (3): ``rhs(x_i, force_i) -> x_i_dot``."""
-        xs, fs = ca.SX.sym("xs", 12), ca.SX.sym("fs", 6)
-        return ca.Function("agent_rhs", [xs, fs], [agent_rhs(vehicle, xs[0:6], xs[6:12], fs)])
+        """One agent's plant over one period: ``plant(x_i, force_i) -> x_i_next``
+        (`auvsym.plant_integration.plant_step`, `substeps` fixed steps)."""
+        return plant_step(vehicle, self.dt, self.integrator, self.substeps)
 
     def _plant_all(self, X, Force):
         """The fleet's states after one period, (12, n). Fixed-step plugins step
@@ -256,7 +251,7 @@ class FleetStep:
         if self.integrator in FIXED_STEP:
             return self._group_apply(self._agent_plant, [X, Force])[0]
         xs, fs = ca.MX.sym("xs", 12 * self.n), ca.MX.sym("fs", 6 * self.n)
-        rhs = self._group_apply(self._agent_rhs, [ca.reshape(xs, 12, self.n), ca.reshape(fs, 6, self.n)])[0]
+        rhs = self._group_apply(agent_rhs_function, [ca.reshape(xs, 12, self.n), ca.reshape(fs, 6, self.n)])[0]
         integ = ca.integrator("plant", self.integrator, {"x": xs, "p": fs, "ode": ca.vec(rhs)}, 0.0, self.dt,
                               dict(INTEGRATOR_OPTIONS[self.integrator]))
         return ca.reshape(integ(x0=ca.vec(X), p=ca.vec(Force))["xf"], 12, self.n)

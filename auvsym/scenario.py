@@ -22,7 +22,8 @@ from .errors import AuvsymError, ExpressionError, GraphError, ScenarioError
 from .files import digest as content_digest
 from .files import read_input
 from .graph import Graph
-from .integrators import INTEGRATORS
+from .integrators import FIXED_STEP, INTEGRATORS
+from .plant_integration import MAX_SUBSTEPS, default_substeps
 from .kinematics import PITCH_LIMIT
 from .quantizers import InputQuantizer, MeasurementQuantizer, input_from_table, measurement_from_table
 from .reference import Reference, parse_expression
@@ -80,6 +81,13 @@ class SimulationSettings:
     duration: float  #: s
     dt: float  #: s, control period (zero-order hold)
     integrator: str  #: CasADi integrator plugin
+    #: fixed plant steps per control period (`auvsym.plant_integration`); None: `default_substeps` of the period
+    substeps: int | None = None
+
+    def plant_substeps(self, dt=None):
+        """The fixed plant steps per control period of `dt` (default: `dt` of this table):
+        `substeps` if the file gives it, else ``default_substeps(dt)``."""
+        return self.substeps if self.substeps is not None else default_substeps(self.dt if dt is None else dt)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -245,7 +253,8 @@ class Scenario:
             "reference": {"position": list(self.reference.position),
                           "attitude": list(self.reference.attitude)},
             "observer": dataclasses.asdict(self.observer),
-            "simulation": dataclasses.asdict(self.simulation),
+            "simulation": {k: v for k, v in dataclasses.asdict(self.simulation).items()
+                           if k != "substeps" or v is not None},
             "actuation": {"model": self.actuation.model, "weights": list(self.actuation.weights),
                           "eps": self.actuation.eps},
         }
@@ -266,6 +275,8 @@ class Scenario:
             agent["vehicle"] = a.model.digest
         if self.actuation == ActuationSettings():  # the paper's: the digests of scenarios without the table stay
             del d["actuation"]
+        if d["simulation"].get("substeps") == default_substeps(self.simulation.dt):
+            del d["simulation"]["substeps"]  # the default's number given: the same run
         return content_digest(d)
 
     @property
@@ -410,9 +421,14 @@ def _simulation(r):
     st = r.table("simulation")
     sim = SimulationSettings(duration=st.number("duration", 60.0, **_POSITIVE),
                              dt=st.number("dt", 1e-4, **_POSITIVE),
-                             integrator=st.string("integrator", "rk", INTEGRATORS))
+                             integrator=st.string("integrator", "rk", INTEGRATORS),
+                             substeps=(st.integer("substeps", minimum=1, maximum=MAX_SUBSTEPS)
+                                       if st.has("substeps") else None))
     if not spans_a_period(sim.duration, sim.dt):
         raise st.error("dt", sim.dt, f"must not exceed simulation.duration = {sim.duration}")
+    if sim.substeps is not None and sim.integrator not in FIXED_STEP:
+        raise st.error("substeps", sim.substeps, f"has no meaning with integrator = {sim.integrator!r}, which "
+                       f"chooses its own steps (fixed-step: {', '.join(FIXED_STEP)})")
     st.finish()
 
     rt = r.table("reference")

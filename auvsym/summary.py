@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 
 from . import channel_load, lyapunov_jumps
+from .plant_integration import integration_section
 from .quantizers import hysteresis_levels
 
 __all__ = ["METRICS", "ACCUMULATORS", "Metrics", "Divergence", "Summary", "SimulationResult", "build_summary", "formation_error",
@@ -99,6 +100,9 @@ class Summary:
     #: the actuators (`actuators_section`): the model, and under ``vehicle`` per agent
     #: and actuator the time saturated and the allocation's residual
     actuators: dict | None = None
+    #: how the plant was advanced between control samples, and its difference
+    #: from cvodes (`auvsym.plant_integration.integration_section`)
+    integration: dict | None = None
 
     def to_dict(self):
         """Plain data in the layout of ``summary.json``."""
@@ -106,7 +110,7 @@ class Summary:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name in ("diverged", "files", "controller_file", "communication", "actuation",
-                          "v3_jumps", "actuators") and value is None:
+                          "v3_jumps", "actuators", "integration") and value is None:
                 continue
             if dataclasses.is_dataclass(value):
                 value = dataclasses.asdict(value)
@@ -184,7 +188,8 @@ def build_summary(scenario, step, data, accumulators, steps, wall, completed, di
         centroid_offset_literal=centroid_literal, tau_peak=_nested(tau_peak),
         switches=_nested(accumulators["switches"].reshape(n, 6), int),
         levels_used=_levels_used(scenario, tau_peak),
-        formation_error_sampling="every step" if every_step else "saved samples", diverged=diverged, **sections)
+        formation_error_sampling="every step" if every_step else "saved samples", diverged=diverged,
+        integration=integration_section(scenario, step.dt, step.integrator, step.substeps, data), **sections)
 
 
 def steady_state_window(duration):

@@ -207,6 +207,10 @@ def _bounds(r, figure_paths):
                  + "; final metrics: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in sim["final"].items()))
                  + "; steady-state metrics: " + _e(", ".join(f"{k} = {fmt(v)}" for k, v in sim["steady_state"].items()))
                  + f"; centroid offset of eq. (5) read literally: {fmt(sim['centroid_offset_literal'])} m.</p>")
+    if sim.get("integration"):
+        parts.append("<p>The plant between control samples, and its difference from cvodes over one period at "
+                     "samples of this run (summary.json's integration):</p>")
+        parts.append(_kv(dict(_flat(sim["integration"]))))
     return parts
 
 

@@ -141,8 +141,8 @@ class MonolithicFleetStep(FleetStep):
         xs, fs = ca.SX.sym("xs", 12 * self.n), ca.SX.sym("fs", 6 * self.n)
         opts = dict(INTEGRATOR_OPTIONS[self.integrator])
         fixed = self.integrator in FIXED_STEP
-        if fixed:
-            opts["simplify"] = True
+        if fixed:  # the plugin's own finite elements over the period, one per substep
+            opts.update(simplify=True, number_of_finite_elements=self.substeps)
         integ = ca.integrator("plant", self.integrator, {"x": xs, "p": fs, "ode": self.loop.plant(xs, fs)},
                               0.0, self.dt, opts)
         if not fixed:

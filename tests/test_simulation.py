@@ -194,7 +194,8 @@ def test_cli_text_shows_the_load_and_the_jumps_and_docs_name_every_key(tmp_path,
     assert "longest hold" in text and "V3 jumps: V3 went from" in text
     summary = json.loads((out / "summary.json").read_text())
     doc = (Path(__file__).parents[1] / "docs" / "summary.md").read_text()
-    keys = set(summary) | {f"{k}" for section in ("communication", "actuation", "v3_jumps") for k in summary[section]}
+    keys = set(summary) | {f"{k}" for section in ("communication", "actuation", "v3_jumps", "integration")
+                           for k in summary[section]}
     keys |= set(summary["communication"]["per_link"][0])
     missing = sorted(k for k in keys if f"`{k}`" not in doc)
     assert not missing, missing
