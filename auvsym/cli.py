@@ -21,6 +21,7 @@ from .files import json_text
 from .validation import printable
 from .integrators import INTEGRATORS
 from .run_plan import DEFAULTS, ControllerSource
+from .links import describe_links
 from .plant_integration import describe_integration
 from .summary import describe_actuators
 
@@ -295,7 +296,8 @@ def cmd_simulate(args):
         for line in channel_load.describe(s.communication, s.actuation):
             print(f"  {line}")
         print(f"  V3 jumps: {s.v3_jumps['sentence']}")
-    for line in describe_integration(s.integration) + describe_actuators(s.actuators):
+    for line in (describe_integration(s.integration) + describe_actuators(s.actuators)
+                 + (describe_links(s.links) if s.links is not None else [])):
         print(f"  {line}")
     if s.integration is not None and s.integration.get("within") is False:
         print(f"auvsym: warning: {describe_integration(s.integration)[0]}", file=sys.stderr)

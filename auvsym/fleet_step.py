@@ -38,6 +38,7 @@ from .closed_loop import (FleetClosedLoop, agent_e1_dot, agent_errors, agent_lya
 from .control_law import GAIN
 from .kinematics import PITCH_LIMIT
 from .integrators import FIXED_STEP, INTEGRATOR_OPTIONS
+from .links import LINK_SIZE, code, initial_link_state, link_step, opportunity
 from .plant_integration import agent_rhs_function, plant_step
 from .run_plan import JitMode, check_integrator, jit_mode
 from . import channel_load, lyapunov_jumps
@@ -145,12 +146,15 @@ class FleetStep:
         #: "c" where every vehicle's allocation is the compiled C, else "casadi" (None: ideal actuation)
         self.allocation_label = (None if not self.layers else
                                  "c" if set(self.layers) <= set(self.allocations) else "casadi")
+        #: the links (`auvsym.links`): a state per directed edge unless ideal
+        self.links = scenario.links
+        self.n_links = 0 if self.links.ideal else m
         self.layout = lay = StateLayout(n, self.n_obs, m, m if self.loop.quantized else 0, self.distributed,
-                                        self.n_act)
+                                        self.n_act, LINK_SIZE * self.n_links)
         self.slices, self.nz, self.nu, self.u_slices = lay.slices, lay.nz, lay.nu, lay.u_slices
         self.dynamics_slices, self.record_slices, self.nzd, self.nzr = (lay.dynamics_slices, lay.record_slices,
                                                                          lay.nzd, lay.nzr)
-        self.nw = 6 * n + 3 * m  # force noise, measurement noise per directed edge
+        self.nw = 6 * n + 3 * m + self.n_links  # force noise, measurement noise per directed edge, loss draws
         rec = [("eta", 6), ("nu", 6), ("tau", 6), ("q_tau", 6), ("e1", 3), ("e2", 3), ("e_v", 6)]
         if self.distributed:
             rec.append(("estimate", 9))
@@ -280,7 +284,12 @@ class FleetStep:
         # the parameters as consecutive pieces of the state (`auvsym.state_layout.PARAMS`), each read in place
         p = zd[D["params"]]
         gains, quantizer, band = p[0:PARAMS_GAINS], p[PARAMS_GAINS:PARAMS_BAND], p[PARAMS_BAND:]
-        C, Crate, sent = self._consensus(E1, E1dot, ca.reshape(w[6 * n:], 3, len(self.edges)), quantizer)
+        m = len(self.edges)
+        C, Crate, sent = self._consensus(E1, E1dot, ca.reshape(w[6 * n:6 * n + 3 * m], 3, m), quantizer)
+        links_next = zd[D["links"]]
+        if self.n_links:  # the consensus of the messages the receivers hold (`auvsym.links`)
+            links_next, C = self._linked(zd[D["links"]], sent, X, k, w[6 * n + 3 * m:])
+            Crate = ca.MX.zeros(3, n)
         obs_next, refs = zd[D["obs"]], ref
         if self.distributed:  # each controller gets its own estimates (19)-(22); one Euler step
             obs_dot, refs = self.observers.mapped_rhs(zd[D["obs"]], ref1)
@@ -302,7 +311,7 @@ class FleetStep:
         zd_next = ca.vertcat(ca.vec(X_next), ca.vec(Q), obs_next, k + 1, ca.vec(Peak), ca.vec(Sw),
                              _first_flag(zd[D["bad"]], k, flag), zd[D["params"]],
                              *[act[name] for name in ("act", "sat_count", "sat_run", "sat_longest", "residual_max",
-                                                      "unconverged") if self.n_act])
+                                                      "unconverged") if self.n_act], links_next)
         u = {"k": k, "x": ca.vec(X), "q_prev": zd[D["q"]], "c": ca.vec(C),
              "refs": ca.vec(refs) if self.distributed else ca.MX(0, 1),
              "force": ca.vec(Force), "tau": ca.vec(Tau), "q": ca.vec(Q), "sent": ca.vec(sent), "e_v": ca.vec(Ev),
@@ -418,6 +427,24 @@ class FleetStep:
                                                            quantizer)
         gather = ca.DM(ca.Sparsity.triplet(m, n, list(range(m)), src), 1.0)
         return ca.mtimes(terms, gather), ca.mtimes(rates, gather), sent
+
+    def _linked(self, S, sent, X, k, draws):
+        """``(links_next, C)``: every link over one period (`auvsym.links.link_step`),
+        and ``sum_j a_ij held_ij`` for every agent, (3, n), from the messages
+        the receivers hold (in neighbour order, as `_consensus` sums)."""
+        n, m, dt = self.n, len(self.edges), self.dt
+        src = [i for i, _, _ in self.edges]
+        dst = [j for _, j, _ in self.edges]
+        may = ca.horzcat(*[opportunity(self.links, k, j, n, dt) for j in dst])
+        P = X[0:3, :]
+        dist = ca.sqrt(ca.sum1((P[:, src] - P[:, dst]) ** 2))
+        message = code(sent, self.links, self.scenario.measurement)
+        S_next, held = link_step(self.links, dt).map(m, "serial")(ca.reshape(S, LINK_SIZE, m), message,
+                                                                  ca.repmat(k * dt, 1, m), may, dist,
+                                                                  ca.reshape(draws, 1, m))
+        a = ca.DM([[a for _, _, a in self.edges]])
+        gather = ca.DM(ca.Sparsity.triplet(m, n, list(range(m)), src), 1.0)
+        return ca.vec(S_next), ca.mtimes(held * ca.repmat(a, 3, 1), gather)
 
     def _control(self, X, C, Crate, ref, att, gains):
         """Each controller Function mapped over the agents that use it: ``(tau, e_v)``, (6, n) each."""
@@ -569,6 +596,7 @@ class FleetStep:
         z[self.slices["params"]] = self.params()
         z[self.slices["msg_min"]] = np.inf
         z[self.slices["v3"]] = lyapunov_jumps.initial_state()
+        z[self.slices["links"]] = np.tile(initial_link_state(), self.n_links)
         if self.distributed:
             z[self.slices["obs"]] = self.observers.initial_state()
         return z

@@ -23,6 +23,7 @@ from .files import digest as content_digest
 from .files import read_input
 from .graph import Graph
 from .integrators import FIXED_STEP, INTEGRATORS
+from .links import LinkSettings, fit, links_from_table, steps_of
 from .plant_integration import MAX_SUBSTEPS, default_substeps
 from .kinematics import PITCH_LIMIT
 from .quantizers import InputQuantizer, MeasurementQuantizer, input_from_table, measurement_from_table
@@ -153,6 +154,8 @@ class Scenario:
     simulation: SimulationSettings
     disturbance: Disturbance | None
     actuation: ActuationSettings = ActuationSettings()
+    #: the links between the vehicles (`auvsym.links`); default the paper's ideal link
+    links: LinkSettings = LinkSettings()
     source: str = dataclasses.field(default="<memory>", compare=False)
 
     @property
@@ -257,6 +260,7 @@ class Scenario:
                            if k != "substeps" or v is not None},
             "actuation": {"model": self.actuation.model, "weights": list(self.actuation.weights),
                           "eps": self.actuation.eps},
+            "links": dataclasses.asdict(self.links),
         }
         if self.disturbance is not None:
             dist = dataclasses.asdict(self.disturbance)
@@ -275,6 +279,8 @@ class Scenario:
             agent["vehicle"] = a.model.digest
         if self.actuation == ActuationSettings():  # the paper's: the digests of scenarios without the table stay
             del d["actuation"]
+        if self.links == LinkSettings():  # likewise the ideal link
+            del d["links"]
         if d["simulation"].get("substeps") == default_substeps(self.simulation.dt):
             del d["simulation"]["substeps"]  # the default's number given: the same run
         return content_digest(d)
@@ -374,10 +380,33 @@ def _build(r, base_dir, default_name, models=None):
     obs = _observer(r, agents)
     dist = _disturbance(r)
     actuation = _actuation(r, agents)
+    links = _links(r, graph, meas, sim)
     r.finish()
     return Scenario(name=name, description=description, agents=tuple(agents), graph=graph,
                     gains=gains, measurement=meas, input=inp, reference=reference,
-                    observer=obs, simulation=sim, disturbance=dist, actuation=actuation, source=r.src)
+                    observer=obs, simulation=sim, disturbance=dist, actuation=actuation, links=links,
+                    source=r.src)
+
+
+def _links(r, graph, measurement, sim):
+    """The optional [links] table (`auvsym.links`): the schedule a whole
+    number of control periods, its messages within the channel's bit rate."""
+    if not r.has("links"):
+        return LinkSettings()
+    lt = r.table("links")
+    settings = links_from_table(lt)
+    if settings.ideal:
+        return settings
+    key = "slot" if settings.schedule == "tdma" else "period"
+    try:
+        steps_of(getattr(settings, key), sim.dt)
+    except ValueError as exc:
+        raise lt.error(key, getattr(settings, key), str(exc)) from None
+    edges = [(i, j, a) for i in range(graph.n) for j, a in graph.neighbors(i)]
+    reason = fit(settings, measurement, edges, graph.n)
+    if reason is not None:
+        raise lt.error("bit_rate", settings.bit_rate, f"the messages do not fit the channel: {reason}")
+    return settings
 
 
 def _agents(r, base_dir, models):
@@ -613,7 +642,7 @@ def scenario_to_toml(scenario):
         lines.append(f"[quantizer.{sub}]")
         lines += [f"{k} = {_toml(v)}" for k, v in d["quantizer"][sub].items()]
         lines.append("")
-    for section in ("reference", "observer", "simulation", "disturbance", "actuation"):
+    for section in ("reference", "observer", "simulation", "disturbance", "actuation", "links"):
         if section in d:
             lines.append(f"[{section}]")
             lines += [f"{k} = {_toml(v)}" for k, v in d[section].items()]

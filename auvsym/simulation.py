@@ -166,7 +166,7 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     per_block = sim.nz + step.size1_out(1) + sim.nw * length + step.sz_w() + sim.nu * length
     blocks = max(1, min(-(-chunk // length), steps // length, CHUNK_DOUBLES // per_block))
     runners = {}
-    rng = np.random.default_rng(scenario.disturbance.seed if scenario.disturbance else 0)
+    rng = _Streams(scenario)
     z = sim.initial_state(x0)
     samples = _Samples(sim, steps, dt, save_every, length, progress)
     done, diverged = 0, None
@@ -319,13 +319,32 @@ class _BufferedRunner(Buffered):
 
 
 def _noise(rng, scenario, sim, k):
-    """Disturbance noise for k steps, (nw, k): force noise then measurement noise."""
-    dist = scenario.disturbance
+    """The step's random inputs for k steps, (nw, k): force noise then
+    measurement noise (the disturbance's, from `rng`), then one uniform
+    draw per link for its losses (`auvsym.links`, from the links' own
+    generator, ``rng.links``, seeded by ``[links] seed``)."""
+    dist, links = scenario.disturbance, sim.n_links
+    nd = sim.nw - links
     if dist is None:
-        return np.zeros((sim.nw, k))
-    # one draw of (k, nw): step after step, so the stream does not depend on the chunking
-    bound = np.r_[np.tile(dist.noise_bound, sim.n), np.full(sim.nw - 6 * sim.n, dist.measurement_noise)]
-    return (rng.uniform(-1, 1, (k, sim.nw)) * bound).T
+        w = np.zeros((nd, k))
+    else:
+        # one draw of (k, nd): step after step, so the stream does not depend on the chunking
+        bound = np.r_[np.tile(dist.noise_bound, sim.n), np.full(nd - 6 * sim.n, dist.measurement_noise)]
+        w = (rng.uniform(-1, 1, (k, nd)) * bound).T
+    if not links:
+        return w
+    return np.vstack([w, rng.links.random((k, links)).T])
+
+
+class _Streams:
+    """The run's two random streams: the disturbance's (`uniform`) and the links' (`links`)."""
+
+    def __init__(self, scenario):
+        self.disturbance = np.random.default_rng(scenario.disturbance.seed if scenario.disturbance else 0)
+        self.links = np.random.default_rng(scenario.links.seed)
+
+    def uniform(self, *args):
+        return self.disturbance.uniform(*args)
 
 
 def _diagnose(sim, col):

@@ -38,7 +38,7 @@ PARAMS_BAND = len(PARAMS) - len(HYSTERESIS_CONSTANTS)
 #: The state slices of the motion (`auvsym.fleet_step.FleetStep._dynamics`);
 #: the others, which nothing in the motion reads, are the record's.
 DYNAMICS = ("x", "q", "obs", "k", "tau_peak", "switches", "bad", "params", "act", "sat_count", "sat_run",
-            "sat_longest", "residual_max", "unconverged")
+            "sat_longest", "residual_max", "unconverged", "links")
 
 
 def layout(sizes):
@@ -78,9 +78,12 @@ class StateLayout:
         saturation counters (steps saturated, the current and the longest
         saturated run), the largest allocation residual and the count of
         allocations that did not converge, per agent.
+    link_state : int
+        The state of every link of an acoustic channel (`auvsym.links`,
+        ``LINK_SIZE`` per directed edge; 0 under the ideal link).
     """
 
-    def __init__(self, n, n_obs, n_edges, links, distributed, actuators=0):
+    def __init__(self, n, n_obs, n_edges, links, distributed, actuators=0, link_state=0):
         # z = [x (12n), q (6n), obs, k, tau_peak (6n), switches (6n), ss maxima (5), first step out of
         # bounds (-1: none), the numbers of `PARAMS` (carried unchanged), then the load counters
         # (`auvsym.channel_load`) and the accounting of V3's jumps (`auvsym.lyapunov_jumps`)]
@@ -88,7 +91,7 @@ class StateLayout:
                  ("switches", 6 * n), ("ss", len(METRICS)), ("bad", 1), ("params", len(PARAMS)),
                  ("act", actuators * n), ("sat_count", actuators * n), ("sat_run", actuators * n),
                  ("sat_longest", actuators * n), ("residual_max", n if actuators else 0),
-                 ("unconverged", n if actuators else 0),
+                 ("unconverged", n if actuators else 0), ("links", link_state),
                  ("msg_prev", 3 * links), ("msg_count", links), ("msg_min", links), ("msg_max", links),
                  ("tau_prev", 6 * n), ("tau_changes", 6 * n), ("sw_last", 6 * n), ("sw_longest", 6 * n),
                  ("c_prev", 3 * n), ("refs_prev", 9 * n if distributed else 0), ("force_prev", 6 * n),

@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 
 from . import channel_load, lyapunov_jumps
+from .links import links_section
 from .plant_integration import integration_section
 from .quantizers import hysteresis_levels
 
@@ -30,7 +31,7 @@ METRICS = ("position_error_max", "attitude_error_max", "velocity_error_max",
 
 #: The step's state slices a summary is built from (`auvsym.fleet_step.FleetStep.slices`).
 ACCUMULATORS = ("tau_peak", "switches", "ss", "msg_count", "msg_min", "msg_max", "tau_changes", "sw_last",
-                "sw_longest", "v3", "sat_count", "sat_longest", "residual_max", "unconverged")
+                "sw_longest", "v3", "sat_count", "sat_longest", "residual_max", "unconverged", "links")
 
 #: What the summary says of the paper's ideal actuation.
 IDEAL_NOTE = ("ideal actuation, the paper's assumption (eq. (3)): q(tau) is applied as the generalized force, "
@@ -103,6 +104,9 @@ class Summary:
     #: how the plant was advanced between control samples, and its difference
     #: from cvodes (`auvsym.plant_integration.integration_section`)
     integration: dict | None = None
+    #: the links' messages: sent, lost, their age at use, the bits against the
+    #: channel (`auvsym.links.links_section`); None under the ideal link
+    links: dict | None = None
 
     def to_dict(self):
         """Plain data in the layout of ``summary.json``."""
@@ -110,7 +114,7 @@ class Summary:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name in ("diverged", "files", "controller_file", "communication", "actuation",
-                          "v3_jumps", "actuators", "integration") and value is None:
+                          "v3_jumps", "actuators", "integration", "links") and value is None:
                 continue
             if dataclasses.is_dataclass(value):
                 value = dataclasses.asdict(value)
@@ -215,8 +219,12 @@ def _sections(scenario, step, acc, steps):
     shape = lambda name: acc[name].reshape(n, 6)  # noqa: E731
     act = channel_load.actuation(shape("switches"), shape("tau_changes"), shape("sw_last"), shape("sw_longest"), steps,
                          step.dt, scenario.input.quantized)
+    m = len(step.edges)
     return {"communication": comm, "actuation": act, "v3_jumps": lyapunov_jumps.section(acc["v3"]),
-            "actuators": actuators_section(scenario, step, acc, steps)}
+            "actuators": actuators_section(scenario, step, acc, steps),
+            "links": links_section(scenario.links, scenario.measurement, step.edges, n,
+                                   np.asarray(acc["links"]).reshape(m, -1).T if step.n_links else None, steps,
+                                   step.dt)}
 
 
 def actuators_section(scenario, step, acc, steps):

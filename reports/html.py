@@ -100,6 +100,9 @@ def _scenario(r, figure_paths):
         ["actuation", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["actuation"].items())
                          + ("; ideal: the paper's assumption, q(tau) applied without actuator limits"
                             if sc["actuation"]["model"] == "ideal" else ""))],
+        ["links", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["links"].items())
+                     + ("; ideal: the paper's assumption, every message at once, every period, none lost"
+                        if sc["links"]["medium"] == "ideal" else ""))],
     ] + ([["disturbance", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["disturbance"].items()))]]
          if "disturbance" in sc else [])))
     parts.append(_figure(r["figures"]["graph"], figure_paths))
