@@ -269,7 +269,14 @@ def describe_links(section):
     lost = sum(r["lost"] for r in rows)
     sent = sum(r["sent"] for r in rows)
     age = max((r["age_at_use_max_s"] for r in rows), default=0.0)
-    return [f"links: {section['medium']}, {section['schedule']} every {section['interval_s']:g} s, policy "
-            f"{section['policy']}, {section['bits_per_message']} bits a message: {sent} sent, {lost} lost, "
-            f"oldest message used {age:.3g} s; {section['offered_bits_per_s']:.3g} bit/s offered on a "
-            f"{section['channel_bits_per_s']:g} bit/s channel ({100 * section['channel_use']:.3g} %)"]
+    lines = [f"links: {section['medium']}, {section['schedule']} every {section['interval_s']:g} s, policy "
+             f"{section['policy']}, {section['bits_per_message']} bits a message: {sent} sent, {lost} lost, "
+             f"oldest message used {age:.3g} s; {section['offered_bits_per_s']:.3g} bit/s offered on a "
+             f"{section['channel_bits_per_s']:g} bit/s channel ({100 * section['channel_use']:.3g} %)"]
+    ideal = section.get("ideal_link")
+    if ideal is not None:
+        lines.append("the same run over the ideal link: " + (
+            f"steady-state formation error {ideal['steady_formation_error_max']:.4g} m, position error "
+            f"{ideal['steady_position_error_max']:.4g} m" if ideal["completed"] else
+            f"diverged at t = {ideal['diverged_t']:g} s"))
+    return lines

@@ -19,6 +19,7 @@ from pathlib import Path
 import casadi as ca
 
 from .files import DEFAULT_ROOT, output_dir
+from .links import LinkSettings
 from .scenario import Scenario, load_scenario
 from .simulation import DivergenceError
 from .simulation import simulate as simulate_plan
@@ -150,17 +151,40 @@ def simulate(plan, compiled=None, progress=None, notify=None):
     """
     run = dict(progress=progress, notify=notify)
     if plan.out is None:
-        return _labelled(simulate_plan(plan, **run, **_controllers(plan, compiled, None, notify)), plan.user)
+        ctl = _controllers(plan, compiled, None, notify)
+        return _versus_ideal_link(plan, _labelled(simulate_plan(plan, **run, **ctl), plan.user), ctl, notify)
     with output_dir(plan.out) as out:
         invalidate(out)  # a complete result is marked by a new summary
         ctl = _controllers(plan, compiled, out / "controller", notify)
         try:
-            result = _labelled(simulate_plan(plan, **run, **ctl), plan.user)
+            result = _versus_ideal_link(plan, _labelled(simulate_plan(plan, **run, **ctl), plan.user), ctl, notify)
         except DivergenceError as exc:
             write_outputs(_labelled(exc.result, plan.user), out)
             raise
         write_outputs(result, out)
         return result
+
+
+def _versus_ideal_link(plan, result, ctl, notify):
+    """`result` with, under an acoustic link, the same run over the ideal
+    link beside it (``summary.links["ideal_link"]``: the same scenario,
+    controllers and noise, every message at once): what the link costs."""
+    if plan.scenario.links.ideal:
+        return result
+    if notify:
+        notify("the same run over the ideal link, for comparison")
+    ideal = dataclasses.replace(plan, scenario=plan.scenario.with_changes(links=LinkSettings()), out=None)
+    try:
+        s = simulate_plan(ideal, **ctl).summary
+        versus = {"completed": True, "diverged_t": None, "steady_formation_error_max": s.steady_state.formation_error_max,
+                  "final_formation_error_max": s.final.formation_error_max,
+                  "steady_position_error_max": s.steady_state.position_error_max}
+    except DivergenceError as exc:
+        versus = {"completed": False, "diverged_t": exc.result.summary.diverged.t,
+                  "steady_formation_error_max": None, "final_formation_error_max": None,
+                  "steady_position_error_max": None}
+    links = dict(result.summary.links, ideal_link=versus)
+    return dataclasses.replace(result, summary=dataclasses.replace(result.summary, links=links))
 
 
 def _labelled(result, user):

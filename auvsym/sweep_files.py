@@ -61,7 +61,12 @@ METRIC_COLUMNS = (tuple(f"steady_{m}" for m in METRICS) + tuple(f"final_{m}" for
                   + ("v3_flow_change", "v3_jump_change", "v3_jump_increase", "v3_jumps")
                   # the actuators under [actuation] model = "vehicle" (`auvsym.summary.actuators_section`; empty
                   # under the paper's ideal actuation): maxima over agents and actuators
-                  + ("saturated_fraction_max", "longest_saturated_s", "allocation_residual_max"))
+                  + ("saturated_fraction_max", "longest_saturated_s", "allocation_residual_max")
+                  # the links under [links] medium = "acoustic" (`auvsym.links.links_section`; empty over the
+                  # ideal link): lost over sent, the oldest message used, the bits a second sent, and the same
+                  # run over the ideal link
+                  + ("messages_lost_fraction", "message_age_max_s", "link_bits_per_s",
+                     "ideal_link_steady_formation_error_max"))
 #: The files of a sweep directory (figures aside).
 FILES = ("points.jsonl", "points.csv", "sweep.json")
 

@@ -28,8 +28,9 @@ __all__ = ["perturbed", "run_point", "row_head"]
 
 def perturbed(scenario, seed, draw):
     """`scenario` with initial states drawn uniformly in the `BOX` around each
-    agent's, and a disturbance seed of its own (draw `draw` of `seed`: the
-    same for every grid point, so that points are compared on the same draws)."""
+    agent's, and a disturbance seed and a links' seed of its own (draw `draw`
+    of `seed`: the same for every grid point, so that points are compared on
+    the same draws)."""
     rng = np.random.default_rng([seed, draw])
     agents = []
     for a in scenario.agents:
@@ -41,6 +42,8 @@ def perturbed(scenario, seed, draw):
     changes = {"agents": tuple(agents)}
     if scenario.disturbance is not None:
         changes["disturbance"] = dataclasses.replace(scenario.disturbance, seed=int(rng.integers(2 ** 31)))
+    if not scenario.links.ideal:  # the losses of a draw of their own too
+        changes["links"] = dataclasses.replace(scenario.links, seed=int(rng.integers(2 ** 31)))
     return scenario.with_changes(**changes)
 
 
@@ -76,8 +79,12 @@ def _admissibility(sc):
     """The checks that cost nothing: eq. (28) and the sampled loop at dt."""
     from .verification import eq28_sigma_max
     from .verification.sampling_period import SampledLinearization
+    from .verification.link_loop import LinkedLoop
     sigma_max = eq28_sigma_max(sc)
-    rho = SampledLinearization.of(sc).spectral_radius(sc.simulation.dt)
+    lin = SampledLinearization.of(sc)
+    # over the scenario's link when it is not the ideal one (the real rates, as verify's sampling-period)
+    rho = (lin.spectral_radius(sc.simulation.dt) if sc.links.ideal else
+           LinkedLoop.of(sc, lin, sc.simulation.dt, sc.links).spectral_radius())
     return {"sigma_max": sigma_max, "eq28_holds": bool(sc.sigma < sigma_max),
             "spectral_radius": rho, "sampling_stable": bool(rho < 1)}
 
@@ -102,7 +109,21 @@ def _simulation(sc, duration):
                    convergence_time=convergence_time(result.data["t"], result.data["position_error_max"]))
     metrics.update(_load_columns(s))
     metrics.update(_actuator_columns(s.actuators))
+    metrics.update(_link_columns(s.links))
     return {"metrics": metrics}
+
+
+def _link_columns(section):
+    """The link columns of a row (None under the paper's ideal link)."""
+    names = ("messages_lost_fraction", "message_age_max_s", "link_bits_per_s", "ideal_link_steady_formation_error_max")
+    if section is None:
+        return dict.fromkeys(names)
+    rows = section["per_link"]
+    sent = sum(r["sent"] for r in rows)
+    ideal = section.get("ideal_link") or {}
+    return dict(zip(names, (sum(r["lost"] for r in rows) / sent if sent else None,
+                            max((r["age_at_use_max_s"] for r in rows), default=None), section["offered_bits_per_s"],
+                            ideal.get("steady_formation_error_max"))))
 
 
 def _actuator_columns(section):

@@ -196,7 +196,14 @@ def test_the_built_in_acoustic_fleet_holds_formation_and_reports_its_links(tmp_p
     loss = sum(r["lost"] for r in links["per_link"]) / sum(r["sent"] for r in links["per_link"])
     assert 0.05 < loss < 0.15  # 10 % of the messages
     assert links["offered_bits_per_s"] < links["channel_bits_per_s"]
-    assert s["steady_state"]["formation_error_max"] < 0.05 and s["completed"]
+    # it holds its 3 m square within 10 cm (6.1 cm measured); over the ideal link within 5 mm (1.1 mm): the link's cost
+    assert s["steady_state"]["formation_error_max"] < 0.1 and s["completed"]
+    ideal = simulate(load_scenario("bluerov2-acoustic").with_changes(links=LinkSettings()))
+    assert ideal.summary.steady_state.formation_error_max < 0.005 < s["steady_state"]["formation_error_max"]
+    # the summary's comparison is that run: the same scenario over the ideal link, the same numbers
+    versus = links["ideal_link"]
+    assert versus["completed"] and versus["steady_formation_error_max"] == ideal.summary.steady_state.formation_error_max
+    assert "the same run over the ideal link: steady-state formation error" in text
     assert "links: acoustic, tdma every 0.2 s" in text
 
 
@@ -205,3 +212,15 @@ def test_every_key_of_the_links_section_is_documented(tmp_path):
     doc = (Path(__file__).parents[1] / "docs" / "summary.md").read_text()
     keys = set(res.summary.links) | set(res.summary.links["per_link"][0])
     assert "`links`" in doc and not sorted(k for k in keys if f"`{k}`" not in doc)
+
+
+def test_a_sweep_over_the_link_carries_its_columns(tmp_path):
+    from auvsym import app
+    res = app.sweep("bluerov2-acoustic", sets=["links.loss=0,0.5"], duration=5.0, workers=1, out=tmp_path / "sw")
+    rows = sorted(res.rows, key=lambda r: r["grid"])
+    assert [r["links.loss"] for r in rows] == [0.0, 0.5] and all(r["status"] == "ok" for r in rows)
+    assert rows[0]["messages_lost_fraction"] == 0.0 and 0.3 < rows[1]["messages_lost_fraction"] < 0.7
+    assert all(r["ideal_link_steady_formation_error_max"] is not None for r in rows)
+    assert rows[1]["message_age_max_s"] > rows[0]["message_age_max_s"]
+    # the sampled loop over the link (loss-free analysis: the same radius for both), not the ideal link's
+    assert rows[0]["spectral_radius"] == rows[1]["spectral_radius"] == pytest.approx(0.99354201, abs=1e-8)

@@ -101,6 +101,7 @@ PINNED = {
     "eq54-repaired": "n/a",
     "eq66-printed": "n/a", "eq66": "n/a", "eq73": "n/a", "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
     "full-actuation": "n/a", "certified-region": "n/a", "certified-start": "n/a",  # the paper's ideal actuation
+    "link-margin": "n/a",  # the paper's ideal link
 }
 
 
@@ -206,7 +207,7 @@ def test_checks_that_do_not_apply_say_n_a_and_do_not_count(paper):
     led = app.verify(sc, samples=300, falsify=0)
     na = {c.id for c in led.checks if c.verdict == "n/a"}
     assert na == {"eq8-printed", "log-sector", "lemma1", "remark4", "eq73", "eq66-printed", "eq66", "full-actuation",
-                  "certified-region", "certified-start"}
+                  "certified-region", "certified-start", "link-margin"}
     for cid in na:
         assert "not applicable" in led[cid].detail and led[cid].to_json()["verdict"] == "n/a"
     assert "n/a" in led.table()

@@ -16,7 +16,7 @@ from . import actuation_claims, control_claims, properties, quantizer_claims
 from .falsify import FALSIFY_STARTS
 from .lyapunov import FleetLyapunov, lyapunov_samples, lyapunov_verdicts
 from .observer_bound import observer_checks
-from .sampling_period import check_sampling_period
+from .sampling_period import check_link_margin, check_sampling_period
 from .theorem import Theorem1, theorem1
 
 __all__ = ["Ledger", "verify", "CHECK_IDS"]
@@ -25,7 +25,7 @@ __all__ = ["Ledger", "verify", "CHECK_IDS"]
 CHECK_IDS = ("P1", "P2-printed", "P2", "P3", "eq8-printed", "log-sector", "lemma1", "eq45",
              "eq28", "eq28-literal", "tau-unique", "tau-residual", "eq30", "eq34", "eq54",
              "eq54-repaired", "eq66-printed", "eq66", "eq73", "node-V", "remark4", "sampling-period",
-             "full-actuation", "certified-region", "certified-start")
+             "link-margin", "full-actuation", "certified-region", "certified-start")
 
 
 #: The checks that decide admissibility, hence the exit code (SPEC section
@@ -102,8 +102,19 @@ class Ledger:
             "repaired": th.repaired, "samples": self.samples, "seed": self.seed, "falsify_starts": self.falsify,
             "wall_time_s": self.wall_time_s, "admissibility_checks": list(ADMISSIBILITY),
             "blocking": [c.id for c in self.blocking], "failed": [c.id for c in self.failed],
-            "exit_code": self.exit_code, "checks": [c.to_json() for c in self.checks],
+            "exit_code": self.exit_code, "assumptions": self.assumptions, "checks": [c.to_json() for c in self.checks],
         }
+
+    @property
+    def assumptions(self):
+        """Under which of Theorem 1's assumptions the checks were evaluated (SPEC section 14)."""
+        links = self.scenario.links
+        where = ("the scenario's link is the ideal one too" if links.ideal else
+                 f"the scenario's link ({links.medium}, {links.schedule}, loss {links.loss:g}) enters "
+                 f"sampling-period (the sampled loop over it, loss-free) and link-margin only")
+        return ("Theorem 1 is continuous-time and loss-free: the paper's claims (P1 to eq73, node-V, remark4) "
+                "are evaluated in continuous time with every message at once, every period; sampling-period "
+                f"holds the command over the scenario's dt = {self.scenario.simulation.dt:g} s; {where}")
 
     def table(self, width=100):
         """A readable report: header, verdict table, evidence of each check."""
@@ -131,6 +142,7 @@ class Ledger:
                          f"{b['e2']:.4g} rad, |e_v| <= {b['e_v']:.4g}")
         else:
             lines.append(f"repaired Theorem 1: premise fails: {rep['reason']}")
+        lines += textwrap.wrap(f"assumptions: {self.assumptions}", width, subsequent_indent="  ")
         lines += ["", f"{'id':<16}{'verdict':<9}{'reading':<11}{'method':<10}{'samples':>9}"
                       f"{'violations':>11}{'worst':>12}{'worst rel':>12}{'optimizer':>12}"]
         for c in self.checks:
@@ -266,7 +278,7 @@ def verify(scenario, samples=DEFAULTS.samples, seed=0, tau_max=None, progress=No
     else:
         source = "given"
     checks += [quantizer_claims.check_remark4(scenario, tau_max, source),
-               check_sampling_period(scenario, per_agent)]
+               check_sampling_period(scenario, per_agent), check_link_margin(scenario, per_agent)]
     checks.append(actuation_claims.check_full_actuation(scenario))
     if not scenario.actuation.ideal:
         say("certified-region")

@@ -24,11 +24,13 @@ import numpy as np
 from scipy.linalg import block_diag
 
 from auvsym.closed_loop import FleetClosedLoop
+from auvsym.links import LinkSettings
 from auvsym.scenario import MeasurementQuantizer
 
+from .link_loop import LinkedLoop, link_schedule
 from .results import CheckResult
 
-__all__ = ["SampledLinearization", "check_sampling_period"]
+__all__ = ["SampledLinearization", "check_sampling_period", "check_link_margin"]
 
 
 @dataclasses.dataclass
@@ -47,7 +49,9 @@ class SampledLinearization:
         """Linearize `scenario`'s fleet at the formation at time `t0`, with
         the paper's controller or `controller` (one Function per agent, as
         for `FleetClosedLoop`)."""
-        unq = scenario.with_changes(measurement=MeasurementQuantizer("none", 0.0, scenario.measurement.u0))
+        # the links are not the plant's or the law's: off here (unquantized messages would not fit them)
+        unq = scenario.with_changes(measurement=MeasurementQuantizer("none", 0.0, scenario.measurement.u0),
+                                    links=LinkSettings())
         loop = FleetClosedLoop(unq, controller)
         n = scenario.n
         x, t = loop.x, loop.t
@@ -169,10 +173,73 @@ def check_sampling_period(scenario, controller=None):
     dt_max = lin.largest_stable_dt()
     lam = lin.continuous_eigenvalues
     fastest = lam[np.argmax(np.abs(lam))]
+    ideal = (f"spectral radius {rho:.8f} at dt = {dt:g} s; largest stable dt = {dt_max:.4g} s "
+             f"({dt_max / dt:.3g} x dt); fastest continuous eigenvalue {fastest.real:.4g}{fastest.imag:+.4g}j 1/s; "
+             f"max Re(lambda) = {lam.real.max():.4g} 1/s")
+    if not scenario.links.ideal:  # the real link decides (SPEC section 14)
+        linked = LinkedLoop.of(scenario, lin, dt, scenario.links, controller)
+        r = linked.spectral_radius()
+        holds = r < 1
+        over = " (a delay of at least the cycle: every message is replaced before it arrives)" if linked.overrun else ""
+        return CheckResult(
+            "sampling-period", claim + ", over the scenario's link (held, delayed messages; loss-free)", "beyond",
+            "numeric", holds, 0, int(not holds), 1 - r,
+            None if holds else {"dt": dt, "spectral_radius": r, "ideal_spectral_radius": rho},
+            f"over the {scenario.links.medium} link ({scenario.links.schedule}, a cycle of {linked.N} periods, "
+            f"delays of {min(linked.delays)}-{max(linked.delays)} periods): spectral radius {r:.8f} a period"
+            f"{over}; with the ideal link: {ideal}")
     holds = rho < 1
     return CheckResult(
         "sampling-period", claim, "beyond", "numeric", holds, 0, int(not holds),
-        1 - rho, None if holds else {"dt": dt, "spectral_radius": rho, "dt_max": dt_max},
-        f"spectral radius {rho:.8f} at dt = {dt:g} s; largest stable dt = {dt_max:.4g} s "
-        f"({dt_max / dt:.3g} x dt); fastest continuous eigenvalue {fastest.real:.4g}{fastest.imag:+.4g}j 1/s; "
-        f"max Re(lambda) = {lam.real.max():.4g} 1/s")
+        1 - rho, None if holds else {"dt": dt, "spectral_radius": rho, "dt_max": dt_max}, ideal)
+
+
+LINK_CLAIM = ("link-margin (beyond the paper, which assumes every message at once): what the scenario's link "
+              "costs the sampled loop, and how much more delay and a longer schedule it stands")
+#: Longest schedule searched by `check_link_margin`, in control periods per slot (or message period).
+LINK_STEPS_MAX = 40
+
+
+def check_link_margin(scenario, controller=None):
+    """``link-margin`` (a finding): the sampled loop's spectral radius per
+    period with the ideal link and over the scenario's, the largest fixed
+    delay it stands (bisection below the cycle), and the longest slot (or
+    message period) in whole control periods up to `LINK_STEPS_MAX`;
+    holds iff the loop over the link is stable. n/a under the ideal link."""
+    if scenario.links.ideal:
+        return CheckResult("link-margin", LINK_CLAIM, "beyond", "numeric", True, 0, 0, float("nan"), None,
+                           "not applicable: the ideal link, the paper's assumption (every message at once, every "
+                           "period, none lost); with [links] medium = \"acoustic\" its margins are computed",
+                           applies=False)
+    dt, settings = scenario.simulation.dt, scenario.links
+    lin = SampledLinearization.of(scenario, controller=controller)
+    base = LinkedLoop.of(scenario, lin, dt, settings, controller)
+    edges = [(i, j, a) for i in range(scenario.n) for j, a in scenario.graph.neighbors(i)]
+    offsets = [a.offset for a in scenario.agents]
+
+    def radius(s):
+        N, phases, delays = link_schedule(s, scenario.n, edges, offsets, dt)
+        return dataclasses.replace(base, N=N, phases=phases, delays=delays).spectral_radius()
+
+    rho_ideal, rho = lin.spectral_radius(dt), base.spectral_radius()
+    key = "slot" if settings.schedule == "tdma" else "period"
+    cycle = settings.interval(scenario.n)
+    lo, hi = 0.0, cycle
+    if radius(dataclasses.replace(settings, delay=0.0)) >= 1:
+        delay_max = float("nan")
+    else:
+        while hi - lo > 1e-3 * dt:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if radius(dataclasses.replace(settings, delay=mid)) < 1 else (lo, mid)
+        delay_max = lo
+    stable = [k for k in range(1, LINK_STEPS_MAX + 1) if radius(dataclasses.replace(settings, **{key: k * dt})) < 1]
+    longest = max(stable) * dt if stable else float("nan")
+    holds = rho < 1
+    detail = (f"spectral radius a period {rho_ideal:.8f} with the ideal link, {rho:.8f} over the scenario's "
+              f"({settings.schedule} {key} {getattr(settings, key):g} s, delay {settings.delay:g} s + "
+              f"{settings.delay_per_m:g} s/m); it stands a fixed delay up to {delay_max:.4g} s (the scenario's: "
+              f"{settings.delay:g} s) and a {key} up to {longest:.4g} s ({LINK_STEPS_MAX} periods searched; the "
+              f"scenario's: {getattr(settings, key):g} s); loss-free, every opportunity used")
+    return CheckResult("link-margin", LINK_CLAIM, "beyond", "numeric", holds, len(stable), int(not holds), 1 - rho,
+                       None if holds else {"spectral_radius": rho, "ideal_spectral_radius": rho_ideal,
+                                           "delay_max": delay_max, f"{key}_max": longest}, detail)
