@@ -26,6 +26,7 @@ allocation ``u_free`` that `verification.actuation_claims` certifies
 against the limits.
 """
 
+import functools
 import math
 
 import casadi as ca
@@ -143,7 +144,14 @@ def actuator_layers(scenario):
     under the paper's ideal actuation."""
     if scenario.actuation.ideal:
         return {}
-    return {d: ActuatorLayer(v, scenario.actuation) for d, (v, _) in scenario.vehicles.items()}
+    return {d: _layer(v, scenario.actuation) for d, (v, _) in scenario.vehicles.items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _layer(vehicle, settings):
+    """One `ActuatorLayer` per vehicle and settings (its allocation Function is
+    built once: a run, its code and its checks ask for it several times)."""
+    return ActuatorLayer(vehicle, settings)
 
 
 def padded_size(scenario):

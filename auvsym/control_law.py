@@ -283,17 +283,21 @@ def controller_function(vehicle, name="auvsym_controller"):
     return ca.Function(name, args, [tau, e_v, alpha], [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
 
 
-def operation_count(f):
-    """Elementary operations of one evaluation of `f`: its SX instructions, or
-    for an MX Function those of the SX Functions it calls, once per call; a
-    ``Function.conditional`` counts all its cases (an upper bound: one runs)."""
-    if f.is_a("SXFunction"):
-        return int(f.n_instructions())
-    if f.class_name() == "Switch":
-        return int(f.expand().n_instructions())
-    total = 0
-    for k in range(f.n_instructions()):
-        node = f.instruction_MX(k)
-        if node.is_call():
-            total += operation_count(node.which_function())
-    return total
+def operation_count(f, _memo=None):
+    """Elementary operations of one evaluation of `f` at most: its SX
+    instructions, or for an MX Function those of the SX Functions it calls,
+    once per call; a ``Function.conditional`` counts its longest case (one
+    runs: the count is the longest path, e.g. the allocation's with every
+    step of its iterations). Each Function is counted once (a memo), so
+    nested conditionals cost linear time."""
+    memo = {} if _memo is None else _memo
+    key = hash(f)
+    if key not in memo:
+        if f.is_a("SXFunction"):
+            memo[key] = int(f.n_instructions())
+        elif f.class_name() == "Switch":
+            memo[key] = max(operation_count(g, memo) for g in f.find_functions(1))
+        else:
+            memo[key] = sum(operation_count(f.instruction_MX(k).which_function(), memo)
+                            for k in range(f.n_instructions()) if f.instruction_MX(k).is_call())
+    return memo[key]

@@ -8,7 +8,11 @@
   (one warm-up run first);
 * ``wall_10khz_s``: the same scenario at the paper's dt = 1e-4 s (one plant
   step a period; the link's 50 ms slot is 500 periods);
-* ``speedup``: their ratio, rounds interleaved.
+* ``speedup``: their ratio, rounds interleaved;
+* ``loop_20hz_s``, ``loop_10khz_s``, ``loop_speedup``: the simulation loop
+  alone (``summary.json``'s ``wall_time_s``: the chunks, their records and
+  the trajectory's text, without the code generation, the graph building
+  and the run over the ideal link beside it).
 
 Prints a JSON object (medians, min, max) and writes it to ``--out`` if given.
 """
@@ -26,10 +30,10 @@ from auvsym.scenario import load_scenario
 
 
 def _timed(scenario, out):
-    """Wall time of `auvsym.app.simulate` as the CLI runs it (the C controllers, files written)."""
+    """``(wall time, loop time)`` of `auvsym.app.simulate` as the CLI runs it (the C controllers, files written)."""
     t0 = time.perf_counter()
-    app.simulate(scenario, out)
-    return time.perf_counter() - t0
+    result = app.simulate(scenario, out)
+    return time.perf_counter() - t0, result.summary.wall_time_s
 
 
 def _stats(xs):
@@ -49,12 +53,17 @@ def main(argv=None):
         print(f"warming up {name} ...", file=sys.stderr)
         _timed(sc, work / f"warm-{name}")
     times = {name: [] for name in cases}
+    loops = {name: [] for name in cases}
     for r in range(args.rounds):
         for name, sc in cases.items():
-            times[name].append(_timed(sc, work / f"{name}-{r}"))
+            wall, loop = _timed(sc, work / f"{name}-{r}")
+            times[name].append(wall)
+            loops[name].append(loop)
         print(f"round {r + 1}/{args.rounds}", file=sys.stderr)
     out = {f"wall_{name}_s": _stats(v) for name, v in times.items()}
     out["speedup"] = statistics.median(times["10khz"]) / statistics.median(times["20hz"])
+    out.update({f"loop_{name}_s": _stats(v) for name, v in loops.items()})
+    out["loop_speedup"] = statistics.median(loops["10khz"]) / statistics.median(loops["20hz"])
     text = json.dumps(out, indent=2)
     print(text)
     if args.out:

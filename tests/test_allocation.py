@@ -262,3 +262,22 @@ def test_generated_c_equals_the_vm_bit_for_bit(generated):
     assert np.mean(np.array(vm[2]).max(axis=0)) > 0.3  # many inputs saturate some actuator
     for a, b in zip(vm, via_c):
         assert np.array_equal(np.array(a), np.array(b))
+
+
+def test_the_operation_count_of_a_conditional_is_its_longest_case():
+    """The manifest's ``instructions`` (`auvsym.control_law.operation_count`):
+    one case of a ``Function.conditional`` runs, so the longest one counts,
+    and a Function called twice counts twice."""
+    from auvsym.control_law import operation_count
+    x = ca.SX.sym("x")
+    short = ca.Function("short", [x], [2 * x])
+    long = ca.Function("long", [x], [ca.sin(x) * ca.cos(x) + ca.exp(x) - x * x])
+    sw = ca.Function.conditional("sw", [long], short)
+    c, y = ca.MX.sym("c"), ca.MX.sym("y")
+    f = ca.Function("f", [c, y], [sw(c, y) + sw(c, 2 * y)])
+    assert long.n_instructions() > short.n_instructions()
+    assert operation_count(f) == 2 * long.n_instructions()
+    # the allocation of 8 thrusters: its longest path, every step of both iterations run
+    B, lo, hi, _ = rov_geometry()
+    n = operation_count(allocation_function(8, B=B))
+    assert 10_000 < n < 40_000
