@@ -129,13 +129,19 @@ def _face_step(H, grad, free):
     """The step ``p`` to the minimizer of ``1/2 u' H u + g' u`` over the
     commands with ``free = 1`` (the others held: ``p = 0`` there), from a
     point of gradient `grad`: ``H_FF p_F = -grad_F``."""
+    return _ldl_solve(_masked(H, free), -free * grad)
+
+
+def _masked(H, keep):
+    """The lower triangle of `H` on the rows and columns where the 0/1 vector
+    `keep` is 1, the identity elsewhere (a masked system, solved by `_ldl_solve`)."""
     m = H.size1()
     M = ca.SX(m, m)
     for i in range(m):
-        M[i, i] = free[i] * H[i, i] + (1 - free[i])
+        M[i, i] = keep[i] * H[i, i] + (1 - keep[i])
         for j in range(i):
-            M[i, j] = free[i] * free[j] * H[i, j]
-    return _ldl_solve(M, -free * grad)
+            M[i, j] = keep[i] * keep[j] * H[i, j]
+    return M
 
 
 def _first(mask):
@@ -224,13 +230,7 @@ def _pdas_step_inverse(G, c, u_free, lo, hi, at_lo, at_hi):
     on ``A``, 0 on the free commands, without a product by ``H``."""
     fixed = at_lo + at_hi
     b = at_lo * lo + at_hi * hi
-    m = G.size1()
-    M = ca.SX(m, m)
-    for i in range(m):
-        M[i, i] = fixed[i] * G[i, i] + (1 - fixed[i])
-        for j in range(i):
-            M[i, j] = fixed[i] * fixed[j] * G[i, j]
-    lam = _ldl_solve(M, fixed * (u_free - b))  # exactly 0 on the free commands
+    lam = _ldl_solve(_masked(G, fixed), fixed * (u_free - b))  # exactly 0 on the free commands
     u = ca.if_else(fixed, b, u_free - G @ lam)
     return _pdas_sets(c, -lam, u, lo, hi, at_lo, at_hi)
 

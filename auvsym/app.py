@@ -30,6 +30,9 @@ __all__ = ["CompiledControllers", "CodegenResult", "ReportResult", "load", "defa
 #: Sweep points of the report (sigma of eq. (7), delta of eq. (9)).
 SIGMAS = (0.05, 0.15, 0.3, 0.45, 0.6, 0.8, 0.95)
 DELTAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8)
+#: The report's link sweep under an acoustic link: the slot (or message period) times these, against these losses.
+LINK_FACTORS = (1, 2, 5)
+LINK_LOSSES = (0.0, 0.1, 0.3)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -237,7 +240,13 @@ def _report(scenario, out, samples, seed, sweep_duration, progress, say, falsify
                        "(second) changed, the generated C in the loop; steady state is the last 10 % of the "
                        "horizon.")}
     actuated = _actuated_run(scenario, sim, out, sweep_duration, progress, say)
-    index = build_report(scenario, ledger, sim, sweeps, out, progress=say, actuated=actuated)
+    link_sweep = None
+    if not scenario.links.ideal:
+        from .sweep import report_link_sweep
+        say(f"the link sweep ({len(LINK_FACTORS)} slots x {len(LINK_LOSSES)} losses)")
+        link_sweep = report_link_sweep(scenario, LINK_FACTORS, LINK_LOSSES, sweep_duration, workers=workers,
+                                       progress=say)
+    index = build_report(scenario, ledger, sim, sweeps, out, progress=say, actuated=actuated, link_sweep=link_sweep)
     return ReportResult(index, ledger, sim, sweeps, time.perf_counter() - start)
 
 

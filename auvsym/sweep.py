@@ -25,7 +25,7 @@ from .sweep_cluster import check_scheduler, check_workers, cluster, run_points
 from .sweep_definition import Axis, SweepDefinition
 from .sweep_files import METRIC_COLUMNS, STATUSES, RowStatus, SweepFiles, SweepRow, aggregate
 
-__all__ = ["SweepResult", "run_sweep", "report_sweeps"]
+__all__ = ["SweepResult", "run_sweep", "report_sweeps", "report_link_sweep"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,3 +171,36 @@ def _estimate(definition, points, workers):
     duration = definition.duration or sim.duration
     return estimate_sweep(definition.scenario.n, duration / sim.dt, default_save_every(sim.dt), points,
                           workers, key=f"sweep of {points} points of {duration:g} s at dt {sim.dt:g} s")
+
+
+def report_link_sweep(scenario, factors, losses, duration, workers=DEFAULTS.report_workers, progress=None):
+    """The report's sweep of an acoustic link: its slot (or message period)
+    times each of `factors` (whole control periods) against each loss in
+    `losses`, nominal runs on one embedded cluster (each beside the same run
+    over the ideal link, `auvsym.runs`).
+
+    Returns
+    -------
+    list of dict
+        One per point: ``interval_s`` (the slot or period), ``loss``,
+        ``diverged_at``, ``steady_formation_error``, ``ideal_link_formation_error``,
+        ``message_age_max``, ``lost_fraction``, ``status``, ``reason``.
+    """
+    key = "links.slot" if scenario.links.schedule == "tdma" else "links.period"
+    base = scenario.links.slot if scenario.links.schedule == "tdma" else scenario.links.period
+    axes = (Axis(key, tuple(float(f * base) for f in factors)), Axis("links.loss", tuple(float(v) for v in losses)))
+    d = SweepDefinition(scenario, axes, duration=duration)
+    done, total = [0], len(factors) * len(losses)
+
+    def tick(_row):
+        done[0] += 1
+        if progress:
+            progress(f"link sweep point {done[0]}/{total}")
+    with cluster("local", workers) as client:
+        rows = sorted(run_points(d, d.points(), on_row=tick, client=client), key=lambda r: r.grid)
+    return [{"interval_s": r.value(key), "loss": r.value("links.loss"), "diverged_at": r.diverged_t,
+             "steady_formation_error": r.metrics.get("steady_formation_error_max"),
+             "ideal_link_formation_error": r.metrics.get("ideal_link_steady_formation_error_max"),
+             "message_age_max": r.metrics.get("message_age_max_s"),
+             "lost_fraction": r.metrics.get("messages_lost_fraction"), "status": r.status.value, "reason": r.reason}
+            for r in rows]

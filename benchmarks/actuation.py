@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import spread
 from auvsym.codegen import generate
 from auvsym.fleet_step import FleetStep
 from auvsym.toolchain import GENERATED_C_FLAGS, C_FLAGS, run_compiler
@@ -70,13 +71,9 @@ def c_figures(scenario, repeats):
                                check=True).stdout.split("\n")
         rows = [[float(v) for v in ln.split()] for ln in lines if ln.strip()]
         for k, name in enumerate(("c_law_ns", "c_allocation_ns", "c_law_and_allocation_ns")):
-            out[f"{name}_{label}"] = _stats([r[k] for r in rows])
+            out[f"{name}_{label}"] = spread([r[k] for r in rows])
         out[f"saturated_fraction_{label}"] = rows[0][3]
     return out
-
-
-def _stats(xs):
-    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
 
 
 def main(argv=None):
@@ -93,7 +90,7 @@ def main(argv=None):
         for k, once in runs.items():
             times[k].append(once() * 1e6)
         print(f"round {r + 1}/{args.rounds}", file=sys.stderr)
-    out = {f"step_{k}_us": _stats(v) for k, v in times.items()}
+    out = {f"step_{k}_us": spread(v) for k, v in times.items()}
     out["step_ratio_vehicle_over_ideal"] = statistics.median(times["vehicle"]) / statistics.median(times["ideal"])
     print("the exported controller and allocation in C ...", file=sys.stderr)
     out.update(c_figures(vehicle, args.rounds))

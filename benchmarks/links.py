@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from auvsym import app
+from benchmarks import spread
 from auvsym.scenario import load_scenario
 
 
@@ -34,10 +35,6 @@ def _timed(scenario, out):
     t0 = time.perf_counter()
     result = app.simulate(scenario, out)
     return time.perf_counter() - t0, result.summary.wall_time_s
-
-
-def _stats(xs):
-    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
 
 
 def main(argv=None):
@@ -60,9 +57,9 @@ def main(argv=None):
             times[name].append(wall)
             loops[name].append(loop)
         print(f"round {r + 1}/{args.rounds}", file=sys.stderr)
-    out = {f"wall_{name}_s": _stats(v) for name, v in times.items()}
+    out = {f"wall_{name}_s": spread(v) for name, v in times.items()}
     out["speedup"] = statistics.median(times["10khz"]) / statistics.median(times["20hz"])
-    out.update({f"loop_{name}_s": _stats(v) for name, v in loops.items()})
+    out.update({f"loop_{name}_s": spread(v) for name, v in loops.items()})
     out["loop_speedup"] = statistics.median(loops["10khz"]) / statistics.median(loops["20hz"])
     text = json.dumps(out, indent=2)
     print(text)

@@ -449,3 +449,35 @@ def _sweep_heatmaps(keys, grid, path, sigma_max):
                 # the limit between grid cells, interpolated in index units
                 axis(float(np.interp(sigma_max, vals, np.arange(len(vals)) + 0.5)), color="w", lw=1.5, ls="--")
     _save(fig, path)
+
+
+def links_figure(rows, path):
+    """The report's link sweep: the steady-state formation error and the
+    oldest message used, over the slot (or message period) and the loss."""
+    intervals = sorted({r["interval_s"] for r in rows})
+    losses = sorted({r["loss"] for r in rows})
+    grid = {(r["interval_s"], r["loss"]): r for r in rows}
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.8))
+    for ax, (key, label) in zip(axes, (("steady_formation_error", "steady-state formation error (m)"),
+                                       ("message_age_max", "oldest message used (s)"))):
+        z = np.array([[np.nan if grid[(i, q)][key] is None or grid[(i, q)]["diverged_at"] is not None
+                       else grid[(i, q)][key] for i in intervals] for q in losses], dtype=float)
+        im = ax.imshow(np.log10(np.where(z > 0, z, np.nan)), origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(intervals)), [f"{i:g}" for i in intervals])
+        ax.set_yticks(range(len(losses)), [f"{q:g}" for q in losses])
+        for a, q in enumerate(losses):
+            for b, i in enumerate(intervals):
+                cell = grid[(i, q)]
+                text = "diverged" if cell["diverged_at"] is not None else ("" if np.isnan(z[a, b]) else f"{z[a, b]:.3g}")
+                ax.text(b, a, text, ha="center", va="center", color="w", fontsize=8)
+        fig.colorbar(im, ax=ax, label=f"log10 {label}")
+        ax.set_xlabel("slot or message period (s)")
+        ax.set_ylabel("loss probability")
+        ax.set_title(label)
+    _save(fig, path)
+    ideal = [r["ideal_link_formation_error"] for r in rows if r["ideal_link_formation_error"] is not None]
+    return ("Left: the steady-state formation error of eq. (4) over the link's slot (or message period) and its "
+            "loss, each run beside the same run over the ideal link "
+            + (f"(whose error is {min(ideal):.3g} to {max(ideal):.3g} m). " if ideal else ". ")
+            + "Right: the oldest message a receiver used. Look at where the error leaves the ideal link's: the "
+              "slot and loss this fleet's formation stands; a cell marked diverged is a run that did.")

@@ -302,11 +302,45 @@ def _actuators(r, figure_paths):
              f"<p>{_e(a['statement'])} Horizon {fmt(a['duration'])} s"
              + (f"; {_e(a['diverged'])}" if a["diverged"] else "") + ".</p>"]
     parts.append("<ul>" + "".join(f"<li>{_e(line)}</li>" for line in a["lines"]) + "</ul>")
+    sec = r["simulation"]["actuators"]  # the main run's: its numbers in full when it flew the actuators
+    if sec is not None and sec["model"] != "ideal":
+        parts.append(_kv({k: v for k, v in sec.items() if k != "agents"}))
+        parts.append(_table(["AUV", "vehicle", "actuator", "type", "saturated (fraction of steps)",
+                             "longest saturated (s)", "allocation residual max (N)", "unconverged allocations"],
+                            [[fmt(g["agent"]), _e(g["vehicle"]), _e(x["name"]), _e(x["type"]),
+                              fmt(x["saturated_fraction"]), fmt(x["longest_saturated_s"]), fmt(g["residual_max"]),
+                              fmt(g["unconverged_steps"])] for g in sec["agents"] for x in g["actuators"]]))
     parts.append(_figure(r["figures"]["actuators"], figure_paths))
     return parts
 
 
-_SECTIONS = (_scenario, _verdicts, _slips, _figures, _bounds, _jumps, _load, _sweeps, _plausibility, _actuators)
+def _links(r, figure_paths):
+    """The links: what the acoustic channel did in the run, and the sweep of its slot and loss (SPEC section 14)."""
+    a = r.get("links")
+    if a is None:
+        return []
+    parts = ["<h2 id='links'>The links between the vehicles</h2>",
+             "<ul>" + "".join(f"<li>{_e(line)}</li>" for line in a["lines"]) + "</ul>"]
+    sec = r["simulation"]["links"]  # the run's (summary.json's links)
+    parts.append(_kv(dict(_flat({k: v for k, v in sec.items() if k != "per_link"}))))
+    parts.append(_table(["link", "sent", "lost", "overruns", "delivered", "oldest used (s)", "mean age at use (s)",
+                         "bit/s"],
+                        [[_e(f"{x['from']} -> {x['to']}"), fmt(x["sent"]), fmt(x["lost"]), fmt(x["overruns"]),
+                          fmt(x["delivered"]), fmt(x["age_at_use_max_s"]), fmt(x["age_at_use_mean_s"]),
+                          fmt(x["bits_per_s"])] for x in sec["per_link"]]))
+    if a["sweep"]:
+        parts.append(f"<p class='note'>{_e(a['note'])}</p>")
+        parts.append(_table(["slot or period (s)", "loss", "steady formation error (m)", "over the ideal link (m)",
+                             "oldest message used (s)", "lost", "diverged at (s)"],
+                            [[fmt(x["interval_s"]), fmt(x["loss"]), fmt(x["steady_formation_error"]),
+                              fmt(x["ideal_link_formation_error"]), fmt(x["message_age_max"]),
+                              fmt(x["lost_fraction"]), fmt(x["diverged_at"])] for x in a["sweep"]], "link-sweep"))
+        parts.append(_figure(r["figures"]["links"], figure_paths))
+    return parts
+
+
+_SECTIONS = (_scenario, _verdicts, _slips, _figures, _bounds, _jumps, _load, _sweeps, _plausibility, _actuators,
+             _links)
 
 
 def _flat(d, prefix=""):

@@ -18,6 +18,7 @@ import auvsym
 from auvsym import channel_load
 from auvsym.control_law import DELTA_MAX
 from auvsym.files import LOCK_NAME, atomic_write, json_text, plain, remove
+from auvsym.links import describe_links
 from auvsym.summary import BAND, describe_actuators, steady_state_start
 
 from . import figures
@@ -169,7 +170,7 @@ def _plausibility(scenario, data, summary):
             "speed_limit": min((v for v in speeds if v), default=None)}
 
 
-def _figures(scenario, theorem, sim, sweeps, out, actuated=None):
+def _figures(scenario, theorem, sim, sweeps, out, actuated=None, link_sweep=None):
     """Draw every figure of the report into `out`, each once, with the verify
     run's `theorem` (not recomputed).
 
@@ -206,6 +207,9 @@ def _figures(scenario, theorem, sim, sweeps, out, actuated=None):
         run_sc, run = actuated["scenario"], actuated["result"]
         specs["actuators"] = ("fig_actuators.png", "Commanded against applied, actuators against their limits",
                               lambda p: figures.actuators_figure(run_sc, run.data, p))
+    if link_sweep is not None:
+        specs["links"] = ("fig_links.png", "Formation error and message age over the link's slot and loss",
+                          lambda p: figures.links_figure(link_sweep, p))
     figs, paths = {}, {}
     for fig_id, (name, title, draw) in specs.items():
         paths[name] = out / name
@@ -243,7 +247,7 @@ def _actuators(actuated):
             "lines": describe_actuators(s.actuators)}
 
 
-def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None, actuated=None):
+def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None, actuated=None, link_sweep=None):
     """Write ``report.json``, the figures and ``index.html`` into `out_dir`.
 
     Parameters
@@ -258,6 +262,9 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None, actuated
         The run with the vehicles' actuators: ``{"scenario", "result"
         (SimulationResult), "main" (True: it is `sim`; False: a side-by-side
         run of a scenario under ideal actuation)}``.
+    link_sweep : list of dict, optional
+        Under an acoustic link, the sweep of its slot (or period) and loss
+        (`auvsym.sweep.report_link_sweep`).
 
     Returns
     -------
@@ -268,7 +275,7 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None, actuated
     say = progress or (lambda _: None)
     data, summary, theorem = sim.data, sim.summary, ledger.theorem
     say("figures")
-    figs, paths = _figures(scenario, theorem, sim, sweeps, out, actuated)
+    figs, paths = _figures(scenario, theorem, sim, sweeps, out, actuated, link_sweep)
     led = plain(ledger.to_json())
     report = {
         "title": f"auvsym report: {scenario.name}",
@@ -285,6 +292,11 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None, actuated
         "load": channel_load.describe(summary.communication, summary.actuation),
         "plausibility": _plausibility(scenario, data, summary),
         "actuators": _actuators(actuated),
+        "links": None if summary.links is None else {
+            "lines": describe_links(summary.links), "sweep": link_sweep,
+            "note": ("Each point of the table is a simulation of the scenario with only the link's slot (or message "
+                     "period) and its loss changed, the generated C in the loop, beside the same run over the ideal "
+                     "link; steady state is the last 10 % of the horizon.")},
         "figures": figs,
         "stamp": {"auvsym": auvsym.__version__, "casadi": ca.__version__, "numpy": np.__version__,
                   "python": platform.python_version(), "scenario": scenario.name,

@@ -413,3 +413,34 @@ def test_the_actuators_section_is_the_side_by_side_run_in_words_and_a_figure(pag
     assert [li.children[0] for li in items] == section["lines"]
     (fig,) = [f for f in root.find_all("figure") if f.attrs.get("id") == "fig_actuators"]
     assert fig.elements("figcaption")
+
+
+@pytest.mark.slow
+def test_the_report_of_an_acoustic_fleet_has_its_links_and_every_number(tmp_path):
+    """``auvsym report bluerov2-acoustic``: the links section with the run's
+    link, the sweep of slot x loss as a table and its figure, the page well
+    formed and every number of report.json in its text."""
+    out = tmp_path / "rep"
+    assert main(["report", "bluerov2-acoustic", "--out", str(out)]) == 0
+    root, errors = parse_strict((out / "index.html").read_text())
+    report = json.loads((out / "report.json").read_text())
+    assert errors == []
+    section = by_id(root, "links")
+    assert section.tag == "h2"
+    table = by_id(root, "link-sweep")
+    rows = [n for n in table.iter() if n.tag == "tr"][1:]
+    assert len(rows) == 9 == len(report["links"]["sweep"])
+    intervals = sorted({r["interval_s"] for r in report["links"]["sweep"]})
+    assert intervals == pytest.approx([0.05, 0.1, 0.25])
+    # the formation error grows with the slot at every loss: the link's cost, from the sweep itself
+    for loss in (0.0, 0.1, 0.3):
+        err = [r["steady_formation_error"] for r in sorted(report["links"]["sweep"], key=lambda r: r["interval_s"])
+               if r["loss"] == loss]
+        assert err == sorted(err), (loss, err)
+    figure = by_id(root, "fig_links")
+    assert figure.tag == "figure" and "Look at" in "".join(c for n in figure.iter() for c in n.children
+                                                         if isinstance(c, str))
+    text = "\n".join(c for n in root.iter() if n.tag != "style" for c in n.children if isinstance(c, str))
+    shown = set(re.findall(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]\d+)?(?![\w]|\.\d)", text))
+    missing = [x for x in numbers(report) if fmt(x) not in shown]
+    assert not missing, missing[:20]
