@@ -44,9 +44,9 @@ import casadi as ca
 import numpy as np
 
 from .channel_load import component_bits
-from .quantizers import log_levels
 
-__all__ = ["MEDIA", "SCHEDULES", "POLICIES", "LinkSettings", "links_from_table", "message_bits", "top_level", "code",
+__all__ = ["MEDIA", "SCHEDULES", "POLICIES", "LinkSettings", "links_from_table", "levels_up_to", "message_bits",
+           "top_level", "code",
            "fit", "steps_of",
            "link_step", "opportunity", "LINK_STATE", "initial_link_state", "links_section", "describe_links"]
 
@@ -106,14 +106,20 @@ def links_from_table(t):
     return out
 
 
+def levels_up_to(settings, measurement):
+    """``L``: the logarithmic quantizer's positive levels ``u_j = u0 r^(1 - j)``
+    (``r = rho1``) with ``u_j / (1 + sigma) <= range``, and ``u0`` itself: ``1 +
+    floor(ln(range (1 + sigma) / u0) / ln(1 / r))`` (in closed form: a file's
+    tiny sigma would make counting them one by one endless)."""
+    sigma, u0 = measurement.sigma, measurement.u0
+    x = math.log(settings.range * (1 + sigma) / u0) / math.log((1 + sigma) / (1 - sigma))
+    return 1 + max(0, math.floor(x + 1e-12))
+
+
 def message_bits(settings, measurement):
     """``(bits per component, bits per message)`` of the link's messages
     (module docstring), `measurement` the scenario's measurement quantizer."""
-    if measurement.quantized:
-        levels = len(log_levels(measurement.sigma, measurement.u0, settings.range))
-        b = component_bits(1, levels)
-    else:
-        b = FLOAT_COMPONENT_BITS
+    b = component_bits(1, levels_up_to(settings, measurement)) if measurement.quantized else FLOAT_COMPONENT_BITS
     return b, 3 * b + settings.header_bits
 
 
@@ -122,7 +128,9 @@ def top_level(settings, measurement):
     logarithmic quantizer up to `range` (inf unquantized)."""
     if not measurement.quantized:
         return math.inf
-    return float(log_levels(measurement.sigma, measurement.u0, settings.range)[-1])
+    sigma = measurement.sigma
+    return float(measurement.u0 * math.exp((levels_up_to(settings, measurement) - 1)
+                                           * math.log((1 + sigma) / (1 - sigma))))
 
 
 def code(q, settings, measurement):

@@ -224,3 +224,18 @@ def test_a_sweep_over_the_link_carries_its_columns(tmp_path):
     assert rows[1]["message_age_max_s"] > rows[0]["message_age_max_s"]
     # the sampled loop over the link (loss-free analysis: the same radius for both), not the ideal link's
     assert rows[0]["spectral_radius"] == rows[1]["spectral_radius"] == pytest.approx(0.99354201, abs=1e-8)
+
+
+def test_hostile_link_numbers_neither_hang_the_loader_nor_the_check(tmp_path):
+    """A sigma of 1e-12 has 4.6e12 levels up to 100 m (counted in closed form,
+    not one by one), and a slot of a day at 20 Hz a cycle of 6.9e6 periods
+    (its quiet periods one matrix power): both load and check in seconds."""
+    import time
+    from auvsym.verification.sampling_period import check_sampling_period
+    text = ACOUSTIC.replace("sigma = 0.4", "sigma = 1e-12").replace("slot = 0.05", "slot = 86400.0")
+    t0 = time.perf_counter()
+    sc = load_scenario(_file(tmp_path, text, "hostile.toml"))
+    assert message_bits(sc.links, sc.measurement) == (44, 3 * 44 + 32)  # ceil(log2(2 x 4.6e12 + 1)) = 44
+    result = check_sampling_period(sc)
+    assert time.perf_counter() - t0 < 30
+    assert "a cycle of 6912000 periods" in result.detail

@@ -107,9 +107,21 @@ class LinkedLoop:
         return P @ T
 
     def monodromy(self):
+        """The product of the ``N`` maps of a cycle. Between the phases where a
+        link sends or delivers the map is the same (the plant with the held
+        messages), so a run of them is one matrix power: the cost grows with
+        the links, not with ``N`` (a slot of hours at a 20 Hz loop is cheap)."""
+        events = sorted({p % self.N for p in self.phases}
+                        | {(p + d) % self.N for p, d in zip(self.phases, self.delays) if d > 0})
+        quiet = self.step(next(p for p in range(self.N + 1) if p not in events)) if len(events) < self.N else None
         M = np.eye(self.Ad.shape[0] + 2 * len(self.E) * self.E[0].shape[0])
-        for p in range(self.N):
-            M = self.step(p) @ M
+        at = 0
+        for p in events + [self.N]:
+            if p > at:
+                M = np.linalg.matrix_power(quiet, p - at) @ M
+            if p < self.N:
+                M = self.step(p) @ M
+            at = p + 1
         return M
 
     def spectral_radius(self):
