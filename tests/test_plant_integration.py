@@ -179,3 +179,21 @@ def test_an_adaptive_plugin_reports_that_it_chooses_its_own_steps(tmp_path):
     assert main(["simulate", _write(tmp_path, text, "cv.toml"), "--out", str(out)]) == 0
     section = json.loads((out / "summary.json").read_text())["integration"]
     assert section["integrator"] == "cvodes" and section["substeps"] is None and "own steps" in section["note"]
+
+
+def test_collocation_substeps_agree_with_cvodes_and_with_its_own_finite_elements():
+    """The other fixed-step plugin: its default substeps at 20 Hz agree with
+    cvodes to 1e-8 (2.8e-12 measured), and a fold of one-element steps is
+    CasADi's own collocation with that many finite elements over the period."""
+    sc = load_scenario("paper-admissible")
+    v, dt = sc.agents[0].model, 0.05
+    n = default_substeps(dt)
+    X, F = reference_states(sc, np.linspace(0, 60, 5))
+    assert integration_error(v, dt, "collocation", n, X, F)[0] <= INTEGRATION_TOL
+    xs, fs = ca.SX.sym("xs", 12), ca.SX.sym("fs", 6)
+    rhs = plant_step.__globals__["agent_rhs_function"](v)
+    own = ca.integrator("own", "collocation", {"x": xs, "p": fs, "ode": rhs(xs, fs)}, 0.0, dt,
+                        dict(INTEGRATOR_OPTIONS["collocation"], number_of_finite_elements=n))
+    ours = np.array(plant_step(v, dt, "collocation", n).map(len(X))(X.T, F.T))
+    theirs = np.array(own.map(len(X))(x0=X.T, p=F.T)["xf"])
+    np.testing.assert_allclose(ours, theirs, rtol=1e-10, atol=1e-10)
