@@ -77,7 +77,10 @@ class ActuatorLayer:
 
     def allocate(self, nu, tau_q):
         """``(u, residual, saturated, converged)`` of the allocation at `nu` (`auvsym.allocation`)."""
-        lo, hi = self.ranges(nu)
+        return self._within(nu, tau_q, *self.ranges(nu))
+
+    def _within(self, nu, tau_q, lo, hi):
+        """`allocate` within the ranges `lo`, `hi` at `nu` computed by the caller."""
         if self.constant_B is not None:  # folded into the allocation's code
             return self._allocation(tau_q, lo, hi)
         return self._allocation(self.B(nu), tau_q, lo, hi)
@@ -111,7 +114,7 @@ class ActuatorLayer:
         nu, q, u_prev = ca.MX.sym("nu", 6), ca.MX.sym("q", 6), ca.MX.sym("u_prev", size)
         lo, hi = self.ranges(nu)
         if allocation is None:
-            u_cmd, residual, saturated, converged = self.allocate(nu, q)
+            u_cmd, residual, saturated, converged = self._within(nu, q, lo, hi)
         else:
             u_cmd, _, saturated, residual, converged = allocation(nu, q)
         a, r = self.lag(dt)

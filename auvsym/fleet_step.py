@@ -23,6 +23,7 @@ The state's layout is `auvsym.state_layout`'s; the chunks of many steps are
 built with `auvsym.chaining`; running them is `auvsym.simulation`'s job.
 """
 
+import functools
 import shutil
 import tempfile
 import weakref
@@ -133,7 +134,7 @@ class FleetStep:
                                           scenario.observer.nu) if self.distributed else None)
         self.n_obs = self.observers.state_size if self.distributed else 0
         # directed edges agent after agent, its neighbours in order: (i, j, a_ij), i receiving from j
-        self.edges = [(i, j, a) for i in range(n) for j, a in scenario.graph.neighbors(i)]
+        self.edges = list(scenario.graph.directed_edges)
         self.n_edges = m = len(self.edges)
         #: the offsets d_i as a (3, n) matrix
         self.offsets = ca.DM(np.array([a.offset for a in scenario.agents]).T.reshape(3, n))
@@ -420,21 +421,26 @@ class FleetStep:
         n, m = self.n, len(self.edges)
         if m == 0:
             return ca.MX.zeros(3, n), ca.MX.zeros(3, n), ca.MX.zeros(3, 0)
-        src = [i for i, _, _ in self.edges]
-        dst = [j for _, j, _ in self.edges]
-        a = ca.DM([[a for _, _, a in self.edges]])
+        src, dst, a, gather = self._edge_layout
         terms, rates, sent = self._edge().map(m, "serial")(E1[:, src], E1[:, dst], W, E1dot[:, src], E1dot[:, dst], a,
                                                            quantizer)
-        gather = ca.DM(ca.Sparsity.triplet(m, n, list(range(m)), src), 1.0)
         return ca.mtimes(terms, gather), ca.mtimes(rates, gather), sent
+
+    @functools.cached_property
+    def _edge_layout(self):
+        """``(receivers, senders, a (1 x edges), gather (edges x n))`` of the
+        directed edges: gather sums a per-edge row into its receiver, in
+        neighbour order (a sparse product with 0/1 entries)."""
+        src = [i for i, _, _ in self.edges]
+        gather = ca.DM(ca.Sparsity.triplet(len(self.edges), self.n, list(range(len(self.edges))), src), 1.0)
+        return src, [j for _, j, _ in self.edges], ca.DM([[a for _, _, a in self.edges]]), gather
 
     def _linked(self, S, sent, X, k, draws):
         """``(links_next, C)``: every link over one period (`auvsym.links.link_step`),
         and ``sum_j a_ij held_ij`` for every agent, (3, n), from the messages
         the receivers hold (in neighbour order, as `_consensus` sums)."""
         n, m, dt = self.n, len(self.edges), self.dt
-        src = [i for i, _, _ in self.edges]
-        dst = [j for _, j, _ in self.edges]
+        src, dst, a, gather = self._edge_layout
         may = ca.horzcat(*[opportunity(self.links, k, j, n, dt) for j in dst])
         P = X[0:3, :]
         dist = ca.sqrt(ca.sum1((P[:, src] - P[:, dst]) ** 2))
@@ -442,8 +448,6 @@ class FleetStep:
         S_next, held = link_step(self.links, dt).map(m, "serial")(ca.reshape(S, LINK_SIZE, m), message,
                                                                   ca.repmat(k * dt, 1, m), may, dist,
                                                                   ca.reshape(draws, 1, m))
-        a = ca.DM([[a for _, _, a in self.edges]])
-        gather = ca.DM(ca.Sparsity.triplet(m, n, list(range(m)), src), 1.0)
         return ca.vec(S_next), ca.mtimes(held * ca.repmat(a, 3, 1), gather)
 
     def _control(self, X, C, Crate, ref, att, gains):

@@ -109,6 +109,13 @@ class Graph:
         """Largest eigenvalue of ``L``."""
         return float(self.eigenvalues[-1])
 
+    @functools.cached_property
+    def directed_edges(self):
+        """Every directed edge ``(i, j, a_ij)``, agent i receiving from its
+        neighbour j: agent after agent, its neighbours in `neighbors` order
+        (the order of the consensus terms, the links and the observers' state)."""
+        return tuple((i, j, a) for i in range(self.n) for j, a in self.neighbors(i))
+
     def neighbors(self, i):
         """Neighbours of agent ``i`` as ``[(j, a_ij), ...]`` in edge order."""
         out = []

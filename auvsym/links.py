@@ -189,6 +189,15 @@ LINK_STATE = (("held", 3), ("held_t", 1), ("flight", 3), ("flight_t", 1), ("arri
 LINK_SIZE = sum(s for _, s in LINK_STATE)
 
 
+def _parts(s):
+    """``{name: piece}`` of one link's state `s` (SX or array), in `LINK_STATE` order."""
+    out, k = {}, 0
+    for name, size in LINK_STATE:
+        out[name] = s[k:k + size]
+        k += size
+    return out
+
+
 def initial_link_state():
     """One link's state at t = 0: 0 held since t = 0, nothing in flight or sent."""
     init = {"arrive": math.inf, "sent_t": -math.inf}
@@ -202,10 +211,7 @@ def link_step(settings, dt):
     [0, 1) (lost when below `loss`)."""
     s, q = ca.SX.sym("s", LINK_SIZE), ca.SX.sym("q", 3)
     t, may, dist, draw = (ca.SX.sym(v) for v in ("t", "may_send", "distance", "draw"))
-    parts, k = {}, 0
-    for name, size in LINK_STATE:
-        parts[name] = s[k:k + size]
-        k += size
+    parts = _parts(s)
     due = lambda arrive: arrive <= t + 1e-6 * dt  # noqa: E731  (the first sample at or after the arrival)
     # 1. what was in flight and is due
     old = due(parts["arrive"])
@@ -251,10 +257,7 @@ def links_section(settings, measurement, edges, n, states, steps, dt):
     horizon = steps * dt
     rows = []
     for (i, j, _), s in zip(edges, np.asarray(states).T):
-        parts, k = {}, 0
-        for name, size in LINK_STATE:
-            parts[name] = s[k:k + size]
-            k += size
+        parts = _parts(s)
         sent = int(parts["n_sent"][0])
         rows.append({"from": j + 1, "to": i + 1, "sent": sent, "lost": int(parts["n_lost"][0]),
                      "overruns": int(parts["n_overrun"][0]), "delivered": int(parts["n_delivered"][0]),

@@ -119,7 +119,7 @@ class ObserverNetwork:
     def edges(self):
         """The directed edges ``(i, j, a_ij)`` in state order: agent after
         agent, its neighbours in order."""
-        return [(i, j, a) for i in range(self.graph.n) for j, a in self.graph.neighbors(i)]
+        return list(self.graph.directed_edges)
 
     @functools.cached_property
     def indices(self):

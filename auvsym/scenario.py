@@ -402,8 +402,7 @@ def _links(r, graph, measurement, sim):
         steps_of(getattr(settings, key), sim.dt)
     except ValueError as exc:
         raise lt.error(key, getattr(settings, key), str(exc)) from None
-    edges = [(i, j, a) for i in range(graph.n) for j, a in graph.neighbors(i)]
-    reason = fit(settings, measurement, edges, graph.n)
+    reason = fit(settings, measurement, graph.directed_edges, graph.n)
     if reason is not None:
         raise lt.error("bit_rate", settings.bit_rate, f"the messages do not fit the channel: {reason}")
     return settings

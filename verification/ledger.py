@@ -16,7 +16,7 @@ from . import actuation_claims, control_claims, properties, quantizer_claims
 from .falsify import FALSIFY_STARTS
 from .lyapunov import FleetLyapunov, lyapunov_samples, lyapunov_verdicts
 from .observer_bound import observer_checks
-from .sampling_period import check_link_margin, check_sampling_period
+from .sampling_period import SampledLinearization, check_link_margin, check_sampling_period
 from .theorem import Theorem1, theorem1
 
 __all__ = ["Ledger", "verify", "CHECK_IDS"]
@@ -277,8 +277,9 @@ def verify(scenario, samples=DEFAULTS.samples, seed=0, tau_max=None, progress=No
         tau_max, source = initial_tau_max(scenario, per_agent), "controller output at t = 0"
     else:
         source = "given"
+    lin = SampledLinearization.of(scenario, controller=per_agent)  # one linearization for both
     checks += [quantizer_claims.check_remark4(scenario, tau_max, source),
-               check_sampling_period(scenario, per_agent), check_link_margin(scenario, per_agent)]
+               check_sampling_period(scenario, per_agent, lin), check_link_margin(scenario, per_agent, lin)]
     checks.append(actuation_claims.check_full_actuation(scenario))
     if not scenario.actuation.ideal:
         say("certified-region")

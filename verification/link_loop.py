@@ -146,7 +146,7 @@ class LinkedLoop:
         e1 = ca.vertcat(*loop.errors(x, t)[0])
         jac = ca.Function("link_jacobians", [x, t, c], [ca.jacobian(tau, x), ca.jacobian(tau, c), ca.jacobian(e1, x)])
         Kx, Kc, E1 = (np.array(v) for v in jac(lin.x0, 0.0, np.zeros(3 * n)))
-        edges = [(i, j, a) for i in range(n) for j, a in scenario.graph.neighbors(i)]
+        edges = scenario.graph.directed_edges
         G = np.zeros((3 * n, 3 * len(edges)))
         for l, (i, _, a) in enumerate(edges):
             G[3 * i:3 * i + 3, 3 * l:3 * l + 3] = a * np.eye(3)

@@ -155,10 +155,11 @@ def _c2d(A, B, dt):
     return np.asarray(sys.A), np.asarray(sys.B)
 
 
-def check_sampling_period(scenario, controller=None):
+def check_sampling_period(scenario, controller=None, lin=None):
     """``sampling-period``: the sampled-data loop is stable at the scenario's
-    dt (with the paper's controller, or `controller`, one per agent)."""
-    lin = SampledLinearization.of(scenario, controller=controller)
+    dt (with the paper's controller, or `controller`, one per agent); `lin`
+    its `SampledLinearization` if the caller has it."""
+    lin = lin or SampledLinearization.of(scenario, controller=controller)
     dt = scenario.simulation.dt
     claim = ("the sampled-data loop (ZOH, control period dt) is stable at the formation (beyond the paper, "
              "which is continuous-time)")
@@ -200,7 +201,7 @@ LINK_CLAIM = ("link-margin (beyond the paper, which assumes every message at onc
 LINK_STEPS_MAX = 40
 
 
-def check_link_margin(scenario, controller=None):
+def check_link_margin(scenario, controller=None, lin=None):
     """``link-margin`` (a finding): the sampled loop's spectral radius per
     period with the ideal link and over the scenario's, the largest fixed
     delay it stands (bisection below the cycle), and the longest slot (or
@@ -212,9 +213,9 @@ def check_link_margin(scenario, controller=None):
                            "period, none lost); with [links] medium = \"acoustic\" its margins are computed",
                            applies=False)
     dt, settings = scenario.simulation.dt, scenario.links
-    lin = SampledLinearization.of(scenario, controller=controller)
+    lin = lin or SampledLinearization.of(scenario, controller=controller)
     base = LinkedLoop.of(scenario, lin, dt, settings, controller)
-    edges = [(i, j, a) for i in range(scenario.n) for j, a in scenario.graph.neighbors(i)]
+    edges = scenario.graph.directed_edges
     offsets = [a.offset for a in scenario.agents]
 
     def radius(s):
