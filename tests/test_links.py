@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from auvsym.cli import main
-from auvsym.links import (LINK_STATE, LinkSettings, initial_link_state, link_step, message_bits, opportunity,
+from auvsym.links import (LinkSettings, _parts, initial_link_state, link_step, message_bits, opportunity,
                           top_level)
 from auvsym.scenario import load_scenario
 from auvsym.simulation import simulate
@@ -21,12 +21,6 @@ ADMISSIBLE = (DATA / "paper-admissible.toml").read_text()
 ACOUSTIC = (DATA / "bluerov2-acoustic.toml").read_text()
 
 
-def _parts(s):
-    out, k = {}, 0
-    for name, size in LINK_STATE:
-        out[name] = s[k:k + size]
-        k += size
-    return out
 
 
 def drive(settings, dt, messages, may=None, draws=None, distance=0.0):
