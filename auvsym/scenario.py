@@ -11,6 +11,7 @@ import dataclasses
 import functools
 import json
 import os
+import re
 import tomllib
 from pathlib import Path
 
@@ -200,17 +201,18 @@ class Scenario:
         return validated(dataclasses.replace(self, **fields))
 
     def number(self, key):
-        """The number at dotted file key `key` (e.g. ``"gains.k_ev"``): what
-        `with_values` may set.
+        """The setting at dotted file key `key` (e.g. ``"gains.k_ev"`` or
+        ``"links.policy"``): what `with_values` may set, a number or a word
+        (`WORD`).
 
         Raises
         ------
         ScenarioError
-            `key` names no number of this scenario's tables.
+            `key` names no number or word of this scenario's tables.
         """
-        found = _number_slot(_file_data(self), key)
+        found = _setting_slot(_file_data(self), key)
         if found is None:
-            raise ScenarioError(self.source, key, "(no such key)", _NOT_A_NUMBER)
+            raise ScenarioError(self.source, key, "(no such key)", _NOT_A_SETTING)
         table, leaf = found
         return table[leaf]
 
@@ -218,10 +220,11 @@ class Scenario:
         """A validated copy with dotted file keys set, e.g.
         ``{"gains.k_ev": 500.0, "quantizer.measurement.sigma": 0.3}``.
 
-        A key must name a number of a table of this scenario's file schema
-        (`to_dict`, every default filled in; not the agent list, the graph's
-        lists or a quantizer parameter of kind ``"none"``). The copy is
-        validated as a file would be.
+        A key must name a number or a string of a table of this scenario's
+        file schema (`to_dict`, every default filled in; not the agent list,
+        the graph's lists or a quantizer parameter of kind ``"none"``); a
+        string is set only to a `WORD` (``{"links.policy": "on-change"}``).
+        The copy is validated as a file would be.
 
         Raises
         ------
@@ -231,10 +234,14 @@ class Scenario:
         data = _file_data(self)
         src = f"{self.source} (changed in Python)"
         for key, value in values.items():
-            found = _number_slot(data, key)
+            found = _setting_slot(data, key)
             if found is None:
-                raise ScenarioError(src, key, value, _NOT_A_NUMBER)
+                raise ScenarioError(src, key, value, _NOT_A_SETTING)
             table, leaf = found
+            if isinstance(table[leaf], str) != isinstance(value, str):
+                raise ScenarioError(src, key, value, "a word" if isinstance(table[leaf], str) else "a number")
+            if isinstance(value, str) and not WORD.fullmatch(value):
+                raise ScenarioError(src, key, value, _NOT_A_WORD)
             if isinstance(table[leaf], int) and isinstance(value, float) and value.is_integer():
                 value = int(value)  # an integer key (a seed) swept over integral numbers
             table[leaf] = value
@@ -589,19 +596,26 @@ def _check_reference(src, reference, duration):
                             f"reaches |theta_d| = {abs(att[k, 1]):.6g} >= pi/2 - 1e-3 at t = {t[k]:g}")
 
 
-_NOT_A_NUMBER = ("not a number of this scenario's tables (a dotted key such as gains.k_ev or "
-                 "quantizer.measurement.sigma; see docs/scenario.md)")
+_NOT_A_SETTING = ("not a number or word of this scenario's tables (a dotted key such as gains.k_ev, "
+                  "quantizer.measurement.sigma or links.policy; see docs/scenario.md)")
+#: A word a key may be set to (``links.policy = "on-change+heartbeat"``): what
+#: the tables' choices are made of, and nothing else reaches a row or a file.
+WORD = re.compile(r"[a-z][a-z0-9+_-]{0,31}")
+_NOT_A_WORD = "a word of lower-case letters, digits, '+', '_' and '-' (at most 32, from a letter)"
 
 
-def _number_slot(data, key):
+def _setting_slot(data, key):
     """``(table, leaf)`` of dotted `key` in file data `data` if it names a
-    number (not a list, string or boolean), else None."""
+    number or a string of a table (not a list, a boolean or a top-level
+    string such as the description), else None."""
     *tables, leaf = key.split(".")
+    if not tables:
+        return None
     table = data
     for name in tables:
         table = table.get(name) if isinstance(table, dict) else None
     if (not isinstance(table, dict) or leaf not in table or isinstance(table[leaf], bool)
-            or not isinstance(table[leaf], (int, float))):
+            or not isinstance(table[leaf], (int, float, str))):
         return None
     return table, leaf
 

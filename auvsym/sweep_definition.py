@@ -16,9 +16,10 @@ import math
 
 import numpy as np
 
-from .errors import AuvsymError
+from .errors import AuvsymError, ScenarioError
 from .files import digest as content_digest
-from .scenario import Scenario, check_horizon, spans_a_period
+from .validation import short_text
+from .scenario import WORD, Scenario, check_horizon, spans_a_period
 
 __all__ = ["Axis", "Point", "SweepDefinition", "parse_values", "BOX", "MAX_POINTS", "SWEEP_FORMAT"]
 
@@ -34,7 +35,9 @@ MAX_POINTS = 100_000
 
 def parse_values(text, key="--set"):
     """The values of ``KEY=VALUES``: ``0.1,0.2,0.4``, a range ``a:b:n`` (n
-    points, ends included) or ``log:a:b:n`` (log-spaced, a, b > 0).
+    points, ends included), ``log:a:b:n`` (log-spaced, a, b > 0) or words
+    for a key that takes one (``periodic,on-change``; each a
+    `auvsym.scenario.WORD`).
 
     Raises
     ------
@@ -54,16 +57,29 @@ def parse_values(text, key="--set"):
             a, b, n = text.split(":")
             values = np.linspace(float(a), float(b), _count(n, bad))
         else:
-            values = np.array([float(v) for v in text.split(",")])
+            words = [v.strip() for v in text.split(",")]
+            if words and all(WORD.fullmatch(v) and not _is_number(v) for v in words):  # "nan", "inf": numbers
+                if len(words) > MAX_POINTS:
+                    raise bad(f"from 1 to {MAX_POINTS} values")
+                return tuple(words)
+            values = np.array([float(v) for v in words])
     except AuvsymError:
         raise
     except ValueError:
-        raise bad("expected v1,v2,... or a:b:n or log:a:b:n") from None
+        raise bad("expected v1,v2,... or a:b:n or log:a:b:n (numbers), or w1,w2,... (words)") from None
     if values.size == 0 or values.size > MAX_POINTS:
         raise bad(f"from 1 to {MAX_POINTS} values")
     if not np.isfinite(values).all():
         raise bad("values must be finite")
     return tuple(float(v) for v in values)
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _count(text, bad):
@@ -134,7 +150,8 @@ class SweepDefinition:
         for k in keys:
             if keys.count(k) > 1:
                 raise AuvsymError(f"--set {k}: given twice")
-            self.scenario.number(k)  # ScenarioError naming an unknown key
+        for a in self.axes:
+            self._check_kind(a)
         if self.monte_carlo < 0:
             raise AuvsymError(f"--monte-carlo {self.monte_carlo}: must be >= 0")
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
@@ -144,6 +161,23 @@ class SweepDefinition:
         count = math.prod(len(a.values) for a in self.axes) * max(1, self.monte_carlo)
         if count > MAX_POINTS:
             raise AuvsymError(f"{count} points: at most {MAX_POINTS} in one sweep")
+
+    def _check_kind(self, axis):
+        """`axis`'s values of the kind its key holds; a word axis's every
+        word one the key takes (a typo is bad input, not a sweep of refused
+        points)."""
+        current = self.scenario.number(axis.key)  # ScenarioError naming an unknown key
+        words = [isinstance(v, str) for v in axis.values]
+        if isinstance(current, str) != all(words) or (any(words) and not all(words)):
+            kind = "words (e.g. a,b)" if isinstance(current, str) else "numbers"
+            shown = ",".join(str(v) for v in axis.values)
+            raise AuvsymError(f"--set {axis.key}: {short_text(shown)!r}: {axis.key} takes {kind}")
+        if isinstance(current, str):
+            for v in axis.values:
+                try:
+                    self.scenario.with_values({axis.key: v})
+                except ScenarioError as exc:
+                    raise AuvsymError(f"--set {axis.key}={v}: {exc.reason}") from None
 
     def _check_horizon(self, keys):
         """`duration` against the scenario's reference and, unless it is

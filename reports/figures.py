@@ -402,24 +402,36 @@ def _stat(entry, metric, what):
     return np.nan if v is None else v[what]
 
 
+def _tick(v):
+    """An axis value as a tick label: a number in 3 digits, a word as it is."""
+    return v if isinstance(v, str) else f"{v:.3g}"
+
+
 def _sweep_lines(key, grid, path, sigma_max):
-    x = np.array([g[key] for g in grid])
+    values = [g[key] for g in grid]
+    words = any(isinstance(v, str) for v in values)  # a word axis (links.policy): its values in grid order
+    x = np.arange(len(values)) if words else np.array(values)
     fig, axes = plt.subplots(len(SWEEP_METRICS) + 1, 1, figsize=(6.4, 2.0 * (len(SWEEP_METRICS) + 1)), sharex=True)
     for ax, (metric, label) in zip(axes, SWEEP_METRICS):
         mean = np.array([_stat(g, metric, "mean") for g in grid])
         std = np.array([_stat(g, metric, "std") for g in grid])
-        ax.plot(x, mean, "o-", ms=3)
-        ax.fill_between(x, mean - std, mean + std, alpha=0.25, lw=0)
+        if words:  # categories: a point and its +- one std each, no line between them
+            ax.errorbar(x, mean, yerr=std, fmt="o", ms=4, capsize=3)
+        else:
+            ax.plot(x, mean, "o-", ms=3)
+            ax.fill_between(x, mean - std, mean + std, alpha=0.25, lw=0)
         if not np.isfinite(mean).any():
             ax.text(0.5, 0.5, "no run reached it within its horizon", transform=ax.transAxes, ha="center",
                     va="center", fontsize=8)
         ax.set_ylabel(label, fontsize=7)
         ax.grid(alpha=0.3)
     frac = np.array([np.nan if g["diverged_fraction"] is None else g["diverged_fraction"] for g in grid])
-    axes[-1].plot(x, frac, "s-", ms=3, color=COLORS[3])
+    axes[-1].plot(x, frac, "s" if words else "s-", ms=3, color=COLORS[3])
     axes[-1].set_ylim(-0.05, 1.05)
     axes[-1].set_ylabel("diverged fraction", fontsize=7)
     axes[-1].set_xlabel(key)
+    if words:
+        axes[-1].set_xticks(x, values, fontsize=7)
     title = f"sweep of {key}"
     if sigma_max is not None:  # given where sigma is the swept key
         for ax in axes:
@@ -429,18 +441,26 @@ def _sweep_lines(key, grid, path, sigma_max):
     _save(fig, path)
 
 
+def _axis_values(grid, key):
+    """The values of swept `key` over `grid`: numbers sorted, words in the order they were given."""
+    values = list(dict.fromkeys(g[key] for g in grid))
+    return values if any(isinstance(v, str) for v in values) else sorted(values)
+
+
 def _sweep_heatmaps(keys, grid, path, sigma_max):
-    xs = sorted({g[keys[0]] for g in grid})
-    ys = sorted({g[keys[1]] for g in grid})
+    xs, ys = (_axis_values(grid, k) for k in keys)
     fig, axes = plt.subplots(1, len(SWEEP_METRICS), figsize=(3.4 * len(SWEEP_METRICS), 3.2))
     for ax, (metric, label) in zip(axes, SWEEP_METRICS):
         z = np.full((len(ys), len(xs)), np.nan)
         for g in grid:
             z[ys.index(g[keys[1]]), xs.index(g[keys[0]])] = _stat(g, metric, "mean")
         im = ax.pcolormesh(range(len(xs) + 1), range(len(ys) + 1), z, shading="flat")
+        if not np.isfinite(z).any():
+            ax.text(0.5, 0.5, "no run reached it\nwithin its horizon", transform=ax.transAxes, ha="center",
+                    va="center", fontsize=8)
         fig.colorbar(im, ax=ax)
-        ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:.3g}" for v in xs], fontsize=6, rotation=45)
-        ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:.3g}" for v in ys], fontsize=6)
+        ax.set_xticks(np.arange(len(xs)) + 0.5, [_tick(v) for v in xs], fontsize=6, rotation=45)
+        ax.set_yticks(np.arange(len(ys)) + 0.5, [_tick(v) for v in ys], fontsize=6)
         ax.set_xlabel(keys[0], fontsize=7)
         ax.set_ylabel(keys[1], fontsize=7)
         ax.set_title(label, fontsize=8)

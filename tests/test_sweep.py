@@ -1,6 +1,7 @@
 """Sweeps and Monte Carlo on Dask: definitions, files, and real clusters
 (a `dask scheduler` and `dask worker` processes on localhost)."""
 
+import csv
 import json
 import os
 import re
@@ -33,7 +34,11 @@ def test_values_lists_ranges_and_log_ranges(text, values):
     assert np.allclose(parse_values(text), values, rtol=1e-15, atol=0)
 
 
-@pytest.mark.parametrize("text", ["", "a,b", "1:2", "log:0:1:3", "1:2:0", "nan", "1,inf", "0:1:1000001"])
+def test_words_are_values_of_a_key_that_takes_one():
+    assert parse_values("periodic, on-change,on-change+heartbeat") == ("periodic", "on-change", "on-change+heartbeat")
+
+
+@pytest.mark.parametrize("text", ["", "a,1", "On", "a;rm", "1:2", "log:0:1:3", "1:2:0", "nan", "1,inf", "0:1:1000001"])
 def test_bad_values_are_refused_naming_the_text(text):
     with pytest.raises(AuvsymError, match="--set"):
         parse_values(text)
@@ -49,6 +54,48 @@ def test_an_unknown_key_exits_2_naming_it_and_writes_nothing(tmp_path, capsys):
                  ["--scheduler", "http://x:1"], ["--set", "graph.edges=1"]):
         assert main(["sweep", "paper", *argv, "--out", str(out)]) == 2
     assert not out.exists()
+
+
+@pytest.mark.parametrize("value, what", [("sometimes", "must be one of 'periodic', 'on-change'"),
+                                         ("0.5", "links.policy takes words"), ("periodic,0.5", "or w1,w2,... (words)")])
+def test_a_word_key_takes_only_its_words(tmp_path, capsys, value, what):
+    out = tmp_path / "s"
+    assert main(["sweep", "bluerov2-acoustic", "--set", f"links.policy={value}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert what in err and len(err.strip().splitlines()) == 1 and not out.exists()
+    assert main(["sweep", "bluerov2-acoustic", "--set", "links.loss=periodic", "--out", str(out)]) == 2
+    assert "links.loss takes numbers" in capsys.readouterr().err and not out.exists()
+    with pytest.raises(ScenarioError, match="a word"):
+        load_scenario("bluerov2-acoustic").with_values({"links.policy": 1.0})
+    with pytest.raises(ScenarioError, match="a word of lower-case"):
+        load_scenario("bluerov2-acoustic").with_values({"links.policy": "periodic\x1b[2J"})
+
+
+@needs_cc
+def test_a_sweep_over_the_sending_policy_equals_plain_simulations(tmp_path):
+    # issue 27: period x loss x policy; a word axis is a column like a number's, its CSV cell the word
+    out = tmp_path / "policy"
+    policies = ("periodic", "on-change", "on-change+heartbeat")
+    d = SweepDefinition(load_scenario("bluerov2-acoustic"), (Axis("links.policy", policies),
+                                                             Axis("links.loss", (0.3,))), duration=3.0)
+    from auvsym.sweep import run_sweep
+    run_sweep(d, out, workers=1)
+    rows = sorted(rows_of(out), key=lambda r: r["grid"])
+    assert [r["links.policy"] for r in rows] == list(policies) and all(r["status"] == "ok" for r in rows)
+    with (out / "points.csv").open(newline="") as f:
+        assert [r["links.policy"] for r in sorted(csv.DictReader(f), key=lambda r: int(r["grid"]))] == list(policies)
+    base = load_scenario("bluerov2-acoustic")
+    for r in rows:
+        s = app.simulate(base.with_values({"links.policy": r["links.policy"], "links.loss": 0.3}), duration=3.0,
+                         jit=False).summary
+        per_link = s.links["per_link"]
+        assert r["link_bits_per_s"] == pytest.approx(sum(x["bits_per_s"] for x in per_link), rel=1e-12)
+        assert r["steady_formation_error_max"] == pytest.approx(s.steady_state.formation_error_max, rel=1e-12)
+    bits = [r["link_bits_per_s"] for r in rows]
+    assert bits[1] < bits[2] < bits[0]  # on-change sends least, the heartbeat adds refreshes, periodic sends most
+    summary = json.loads((out / "sweep.json").read_text())
+    assert [g["links.policy"] for g in summary["grid"]] == list(policies)
+    assert (out / "sweep-heatmaps.png").stat().st_size > 0
 
 
 def test_definition_points_and_digest():
