@@ -18,7 +18,6 @@ Prints a JSON object (medians, min, max) and writes it to ``--out`` if given.
 """
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -26,7 +25,7 @@ import time
 from pathlib import Path
 
 from auvsym import app
-from benchmarks import spread
+from benchmarks import emit, spread
 from auvsym.scenario import load_scenario
 
 
@@ -61,10 +60,7 @@ def main(argv=None):
     out["speedup"] = statistics.median(times["10khz"]) / statistics.median(times["20hz"])
     out.update({f"loop_{name}_s": spread(v) for name, v in loops.items()})
     out["loop_speedup"] = statistics.median(loops["10khz"]) / statistics.median(loops["20hz"])
-    text = json.dumps(out, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+    emit(out, args.out)
 
 
 if __name__ == "__main__":
