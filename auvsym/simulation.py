@@ -4,7 +4,9 @@
 estimated, absurd runs refused before any work), assembles the step (`auvsym.fleet_step`) and
 runs it under ``mapaccum`` in chunks through ``Function.buffer()``: Python
 only loops over chunks (progress, divergence checks). Compiled, the chunks run
-on two threads, the step's record beside its dynamics (`_Pipeline`). Running maxima, switch
+on two threads, the step's record beside its dynamics (`_Pipeline`), except
+`single_threaded` (a sweep's or a tune's worker, one per core: a second
+thread would only take the other worker's core). Running maxima, switch
 counts and peak forces are accumulated inside the step, at every step, so the
 summary (`auvsym.summary`) does not depend on what is saved. Writing the
 files is `auvsym.simulation_files`'.
@@ -12,6 +14,7 @@ files is `auvsym.simulation_files`'.
 
 import concurrent.futures
 import contextlib
+import contextvars
 import shutil
 import tempfile
 import time
@@ -30,12 +33,28 @@ from .simulation_files import OUTPUT_FILES, check_outputs, csv_rows, write_outpu
 from .summary import Divergence, SimulationResult, build_summary
 
 __all__ = ["simulate", "DivergenceError", "SimulationResult", "JIT_MIN_STEPS",
-           "SANITY", "write_outputs", "check_outputs", "OUTPUT_FILES"]
+           "SANITY", "write_outputs", "check_outputs", "OUTPUT_FILES", "single_threaded"]
 
 #: Doubles a chunk of steps may hold (its records, states and work): 16 MiB.
 #: A chunk's cost grows with the fleet, so large fleets step fewer steps per
 #: chunk; the Python overhead per chunk stays negligible against its work.
 CHUNK_DOUBLES = 2 ** 21
+
+
+_ONE_THREAD = contextvars.ContextVar("auvsym_one_thread", default=False)
+
+
+@contextlib.contextmanager
+def single_threaded():
+    """Within it, a compiled run's chunks run on this thread alone (the
+    single chain `auvsym.fleet_step.FleetStep.block_runner`, bit for bit the
+    pipeline's result): what a sweep's or a tune's worker runs, one worker
+    per core."""
+    token = _ONE_THREAD.set(True)
+    try:
+        yield
+    finally:
+        _ONE_THREAD.reset(token)
 
 
 class DivergenceError(AuvsymRuntimeError):
@@ -170,15 +189,18 @@ def _run(sim, scenario, steps, dt, save_every, chunk, x0, progress):
     z = sim.initial_state(x0)
     samples = _Samples(sim, steps, dt, save_every, length, progress)
     done, diverged = 0, None
-    if sim.jit is JitMode.CHUNK and steps >= blocks * length:
+    one_thread = _ONE_THREAD.get()
+    if sim.jit is JitMode.CHUNK and steps >= blocks * length and not one_thread:
         z, done, diverged = _Pipeline(sim, blocks, length).run(z, steps, lambda k: _noise(rng, scenario, sim, k),
                                                                samples, step, save_every)
     while done < steps and diverged is None:  # the uncompiled loop, or the tail of the pipeline's
         k = min(blocks * length, steps - done)
         b = k // length if k % length == 0 else 0  # 0: a tail shorter than a block, step by step
         if (b, k) not in runners:
-            # compiled, every full chunk went through the pipeline: what is left runs in CasADi
-            f = (sim.block_runner(b, length, compiled=False) if b else sim.chunk_runner(step, k, compiled=False))
+            # compiled, every full chunk went through the pipeline (or, on one thread, runs the compiled
+            # chain); what is left runs in CasADi
+            full = one_thread and sim.jit is JitMode.CHUNK and b == blocks
+            f = (sim.block_runner(b, length, compiled=full) if b else sim.chunk_runner(step, k, compiled=False))
             runners[b, k] = _BufferedRunner(f)
         w = _noise(rng, scenario, sim, k)
         z_last, rec = runners[b, k](z, w)

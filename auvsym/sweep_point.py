@@ -20,11 +20,12 @@ import numpy as np
 from . import runs
 from .errors import AuvsymError, AuvsymRuntimeError, ScenarioError
 from .run_plan import ControllerSource, make_plan
+from .simulation import single_threaded
 from .summary import METRICS, convergence_time
 from .sweep_definition import BOX
 from .sweep_files import RowStatus, SweepRow
 
-__all__ = ["perturbed", "run_point", "row_head"]
+__all__ = ["perturbed", "run_point", "row_head", "admissibility", "simulation_columns"]
 
 def perturbed(scenario, seed, draw):
     """`scenario` with initial states drawn uniformly in the `BOX` around each
@@ -58,6 +59,11 @@ def run_point(scenario, point, seed, duration, key):
         readings, the metrics and the wall time.
     """
     start = time.perf_counter()
+    with single_threaded():  # one worker per core
+        return _run_point(scenario, point, seed, duration, key, start)
+
+
+def _run_point(scenario, point, seed, duration, key, start):
     try:
         sc = scenario.with_values(dict(point.values))
         if point.draw is not None:
@@ -65,7 +71,7 @@ def run_point(scenario, point, seed, duration, key):
     except ScenarioError as exc:
         row = row_head(point, seed, key, status=RowStatus.INADMISSIBLE, reason=str(exc))
     else:
-        row = row_head(point, seed, key, reached=True, **_admissibility(sc), **_simulation(sc, duration))
+        row = row_head(point, seed, key, reached=True, **admissibility(sc), **simulation_columns(sc, duration))
     return dataclasses.replace(row, wall_time_s=time.perf_counter() - start)
 
 
@@ -75,7 +81,7 @@ def row_head(point, seed, key, **columns):
     return SweepRow(key, point.grid, point.draw, seed if point.draw is not None else None, point.values, **columns)
 
 
-def _admissibility(sc):
+def admissibility(sc):
     """The checks that cost nothing: eq. (28) and the sampled loop at dt."""
     from .verification import eq28_sigma_max
     from .verification.sampling_period import SampledLinearization
@@ -89,7 +95,7 @@ def _admissibility(sc):
             "spectral_radius": rho, "sampling_stable": bool(rho < 1)}
 
 
-def _simulation(sc, duration):
+def simulation_columns(sc, duration):
     """The simulation's columns of a point's row (the C controllers in the loop)."""
     from .simulation import DivergenceError
     try:

@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 import auvsym
-from auvsym.actuation import ActuatorLayer
+from auvsym.actuation import actuator_layers
 from auvsym.actuators import Propeller
 from auvsym.control_law import (DELTA_MAX, GAIN, GAINS, INPUTS, OUTPUTS, SOLVE_ITERATIONS, controller_function,
                                  operation_count)
@@ -147,7 +147,8 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
     if plugin:  # CasADi would write "#error Code generation not supported" into the C
         raise CodegenError(f"{what}: CasADi cannot generate C for it (it calls {plugin}); a controller for C "
                            f"must be built of SX/MX expressions, without integrators or solver plugins")
-    layer = None if scenario.actuation.ideal else ActuatorLayer(vehicle, scenario.actuation)
+    # the layer the run and the checks use (built once: its allocation Function is the costly part)
+    layer = actuator_layers(scenario).get(vehicle.digest)
     alloc = None if layer is None else layer.allocation_export(f"{prefix}_allocation")
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})

@@ -269,6 +269,29 @@ def test_the_pipelined_run_equals_the_single_chain_bit_for_bit(tmp_path, which):
 
 
 @needs_cc
+def test_a_run_single_threaded_is_the_pipelined_run_bit_for_bit_on_one_thread(tmp_path):
+    # a sweep's or a tune's worker (one per core) runs the compiled single chain on its own thread
+    import threading
+    from auvsym.simulation import single_threaded
+    sc = load_scenario("paper")
+    c = compile_controllers(sc, tmp_path / "ctrl")
+    threads = []
+
+    def run():
+        return simulate(sc, list(c.functions), "c", libraries=list(c.libraries), jit=True, duration=0.25,
+                        chunk=1000, progress=lambda *_: threads.append(threading.active_count()))
+    before = threading.active_count()
+    piped = run()
+    assert max(threads) > before  # the pipeline's second thread ran beside this one
+    threads.clear()
+    with single_threaded():
+        alone = run()
+    assert threads and max(threads) == before
+    assert alone.summary.jit == "chunk"
+    _same_run(piped, alone)
+
+
+@needs_cc
 def test_a_divergence_in_the_pipeline_is_found_and_described_as_in_the_single_chain(tmp_path):
     # dt = 4e-4 s is past the largest stable period (3.03e-4 s): agent 1's
     # velocity leaves the bounds at step 13, in the third chunk of 5 steps,
