@@ -25,7 +25,8 @@ from .run_plan import DEFAULTS, RunPlan, make_plan
 from .runs import CompiledControllers, compile_controllers, default_out, load, user_controller
 
 __all__ = ["CompiledControllers", "CodegenResult", "ReportResult", "load", "default_out", "user_controller",
-           "compile_controllers", "plan", "simulate", "verify", "codegen", "report", "sweep", "SIGMAS", "DELTAS"]
+           "compile_controllers", "plan", "simulate", "verify", "codegen", "report", "sweep", "tune", "SIGMAS",
+           "DELTAS"]
 
 #: Sweep points of the report (sigma of eq. (7), delta of eq. (9)).
 SIGMAS = (0.05, 0.15, 0.3, 0.45, 0.6, 0.8, 0.95)
@@ -221,6 +222,47 @@ def sweep(scenario, sets=(), monte_carlo=0, seed=DEFAULTS.seed, duration=None, s
     axes = tuple(a if isinstance(a, Axis) else Axis.parse(a) for a in sets)
     definition = SweepDefinition(load(scenario), axes, monte_carlo, seed, duration)
     return run_sweep(definition, out, scheduler, workers, progress, notify)
+
+
+def tune(scenario, tunes, objectives=("position",), trials=50, monte_carlo=3, seed=DEFAULTS.seed, duration=None,
+         max_saturated=0.0, fresh=20, max_force=None, scheduler="local", workers=None, out=None, prove=True,
+         progress=None, notify=None):
+    """Search scenario keys for the gains (and quantizer numbers) that minimise
+    `objectives` and prove the best (`auvsym.tune.run_tune`).
+
+    Parameters
+    ----------
+    tunes : sequence of str or auvsym.tune_definition.Param
+        ``"KEY=RANGE"`` each: ``gains.k_ev=5:50``, ``gains.k_ev=log:5:50`` or
+        ``links.policy=periodic,on-change``.
+    objectives : str or sequence of str
+        Names of `auvsym.tune_definition.OBJECTIVES` (``"position,force"``).
+    trials, monte_carlo, seed, duration, max_saturated, fresh, max_force :
+        See `auvsym.tune_definition.TuneDefinition`.
+    scheduler, workers, out, prove, progress, notify :
+        See `auvsym.tune.run_tune`.
+
+    Returns
+    -------
+    auvsym.tune.TuneResult
+
+    Raises
+    ------
+    AuvsymError
+        Bad input (an unknown key or objective, an empty range, a range end
+        the scenario refuses), before anything is written.
+    """
+    from .sweep_cluster import check_main_guard
+    from .tune import run_tune
+    from .tune_definition import Param, TuneDefinition, parse_objectives
+    if scheduler == "local":
+        check_main_guard()
+    sc = load(scenario)
+    params = tuple(t if isinstance(t, Param) else Param.parse(t, sc) for t in tunes)
+    names = parse_objectives(objectives if isinstance(objectives, str) else ",".join(objectives))
+    definition = TuneDefinition(sc, params, names, trials, monte_carlo, seed, duration, max_saturated, fresh,
+                                max_force)
+    return run_tune(definition, out, scheduler, workers, progress, notify, prove)
 
 
 def _report(scenario, out, samples, seed, sweep_duration, progress, say, falsify=None):

@@ -36,8 +36,10 @@ MAX_SAMPLES = 10 ** 8
 EXIT_CODES = """exit codes:
   0    done (verify, report: admissible: eq. (28) with lambda_2, delta uniqueness, sampled-data
        stability at dt, P1, and eq. (54) under sampling and falsification; under
-       [actuation] model = "vehicle" also full-actuation, certified-region, certified-start)
-  1    done, but not admissible (the paper's other findings are shown, not counted)
+       [actuation] model = "vehicle" also full-actuation, certified-region, certified-start;
+       tune: the best trial is admissible and holds on fresh Monte-Carlo draws)
+  1    done, but not admissible (the paper's other findings are shown, not counted);
+       tune: the best trial's proof fails, no trial is feasible, or --no-proof
   2    bad input or usage: one line on stderr naming the file, key and value
        (also: an output directory in use by another run, a run too large to fit in memory)
   3    runtime failure (no C compiler, integrator failure, divergence, disk full):
@@ -91,6 +93,7 @@ def build_parser():
                    help=f"horizon of each sweep simulation in s (default {DEFAULTS.sweep_duration:g})")
 
     _add_sweep(sub)
+    _add_tune(sub)
     return parser
 
 
@@ -137,6 +140,38 @@ def _add_simulate(sub):
     p.add_argument("--save-every", type=_positive_int, help=f"keep every k-th step (default: ~{1 / DEFAULTS.save_period:g} Hz)")
     p.add_argument("--no-jit", action="store_true", help="do not compile the step (slower, same result)")
     p.add_argument("--json", action="store_true", help="print summary.json")
+
+
+def _add_tune(sub):
+    """The ``tune`` command's arguments."""
+    from .tune_definition import OBJECTIVES
+    p = sub.add_parser("tune", help="search gains (any numbers of the scenario) a vehicle can fly, and prove the best")
+    _scenario_arg(p)
+    p.add_argument("--tune", action="append", metavar="KEY=RANGE", required=True,
+                   help="a dotted scenario key and its range: a:b, log:a:b, or a list v1,v2,... (numbers or words); "
+                        "repeated for several keys")
+    p.add_argument("--objective", default="position", metavar="NAME[,NAME...]",
+                   help=f"what to minimise, the mean over the draws: {', '.join(OBJECTIVES)} (default position); "
+                        "several give a Pareto front")
+    p.add_argument("--trials", type=_positive_int, default=50, help="trials of the study (default 50)")
+    p.add_argument("--monte-carlo", type=_positive_int, default=3, metavar="M",
+                   help="draws of the initial states each trial is simulated on, the same for every trial (default 3)")
+    p.add_argument("--seed", type=_nonneg_int, default=DEFAULTS.seed,
+                   help=f"seed of the draws and of the sampler (default {DEFAULTS.seed})")
+    p.add_argument("--duration", type=_positive_float, help="simulated seconds of each draw (default: the scenario's)")
+    p.add_argument("--max-saturated", type=float, default=0.0, metavar="F",
+                   help="the largest fraction of steps an actuator may be commanded at a limit (default 0)")
+    p.add_argument("--max-force", type=float, metavar="N",
+                   help="the largest peak commanded |tau| component a draw may reach (N or N m; default: no limit)")
+    p.add_argument("--fresh", type=_nonneg_int, default=20, metavar="F",
+                   help="fresh draws the best trial is re-simulated on (default 20)")
+    p.add_argument("--no-proof", action="store_true",
+                   help="skip the best trial's re-verification and fresh draws (the exit code is then 1)")
+    p.add_argument("--scheduler", default="local",
+                   help="'local' (an embedded Dask LocalCluster, default) or a scheduler address tcp://host:port")
+    p.add_argument("--workers", type=_positive_int, help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/tune/)")
+    p.add_argument("--json", action="store_true", help="print tune.json")
 
 
 def _add_sweep(sub):
@@ -322,6 +357,57 @@ def cmd_sweep(args):
     return EXIT_OK
 
 
+def cmd_tune(args):
+    res = app.tune(args.scenario, args.tune, objectives=args.objective, trials=args.trials,
+                   monte_carlo=args.monte_carlo, seed=args.seed, duration=args.duration,
+                   max_saturated=args.max_saturated, fresh=args.fresh, max_force=args.max_force,
+                   scheduler=args.scheduler,
+                   workers=args.workers, out=args.out, prove=not args.no_proof, progress=_tune_progress,
+                   notify=_progress)
+    if args.json:
+        print(json_text(res.summary), end="")
+        return res.exit_code
+    t = res.summary["totals"]
+    pruned = ", ".join(f"{n} {k}" for k, n in t["pruned_by"].items() if n)
+    print(f"tune of {t['trials']} trials in {res.out}/ ({res.computed} run now): {t['feasible']} feasible, "
+          f"{t['complete'] - t['feasible']} over a limit, {t['pruned']} pruned"
+          f"{f' ({pruned})' if pruned else ''}, {t['failed']} failed; {res.summary['wall_time_s']:.1f} s wall")
+    if t["certified"]:
+        print(f"  {t['certified']} candidate bests certified (their start inside the certified region): "
+              f"{t['certified_holds']} inside")
+    if res.best is None:
+        print("  no feasible trial: nothing to prove, no tuned.toml")
+        return res.exit_code
+    values = ", ".join(f"{k} = {v if isinstance(v, str) else format(v, '.6g')}" for k, v in res.best["params"].items())
+    objs = ", ".join(f"{k} {v:.4g}" for k, v in res.best["objectives"].items())
+    print(f"  best: trial {res.best['number']}: {values}; {objs}")
+    if len(res.pareto) > 1:
+        print(f"  Pareto front: {len(res.pareto)} trials ({res.out / 'pareto.csv'})")
+    proof = res.proof
+    if proof is None:
+        print("  not proved (--no-proof)")
+    else:
+        print(f"  proof: {'holds' if proof['holds'] else 'FAILS'}: verify exit {proof['verify']['exit_code']}; "
+              f"{len(proof['fresh']['draws'])} fresh draws: {proof['fresh']['diverged']} diverged, "
+              f"{proof['fresh']['over_limits']} over a limit")
+        for why in proof["why"]:
+            print(f"    {why}")
+        box = proof["certified_box"]
+        if box is not None:
+            print(f"    fresh draws starting inside the certified region Omega(c* = {box['c_star']:.4g}): "
+                  f"{box['inside']} of {box['draws']} (largest gauge {box['gauge_max']:.4g})")
+    print(f"  tuned scenario: {res.out / 'tuned.toml'}; trials: {res.out / 'trials.csv'}; summary: "
+          f"{res.out / 'tune.json'}")
+    for path in res.figures.values():
+        print(f"  figure: {path}")
+    return res.exit_code
+
+
+def _tune_progress(done, total, eta):
+    """Trials done / total and ETA on stderr."""
+    print(f"auvsym: tune: {done}/{total} trials, ETA {eta:.0f} s", file=sys.stderr, flush=True)
+
+
 def _sweep_progress(done, total, failures, eta):
     """Points done / total, failures and ETA on stderr."""
     print(f"auvsym: sweep: {done}/{total} points, {failures} failed, ETA {eta:.0f} s", file=sys.stderr, flush=True)
@@ -341,7 +427,7 @@ def cmd_report(args):
 
 
 COMMANDS = {"scenarios": cmd_scenarios, "show": cmd_show, "verify": cmd_verify, "codegen": cmd_codegen,
-            "simulate": cmd_simulate, "report": cmd_report, "sweep": cmd_sweep}
+            "simulate": cmd_simulate, "report": cmd_report, "sweep": cmd_sweep, "tune": cmd_tune}
 
 
 class _Terminated(KeyboardInterrupt):
@@ -377,7 +463,9 @@ def main(argv=None):
     except KeyboardInterrupt as exc:
         sig = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
         kept = ("the finished points are kept in points.jsonl: rerun the same command to resume"
-                if command == "sweep" else "no result was written")
+                if command == "sweep" else
+                "the finished trials are kept in study.journal: rerun the same command to resume"
+                if command == "tune" else "no result was written")
         print(f"\nauvsym: {'terminated' if sig == signal.SIGTERM else 'interrupted'}; "
               f"temporaries removed, {kept}", file=sys.stderr)
         return EXIT_SIGNAL + sig

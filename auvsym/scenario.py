@@ -29,7 +29,7 @@ from .plant_integration import MAX_SUBSTEPS, default_substeps
 from .kinematics import PITCH_LIMIT
 from .quantizers import InputQuantizer, MeasurementQuantizer, input_from_table, measurement_from_table
 from .reference import Reference, parse_expression
-from .validation import REQUIRED, TableReader, check_name
+from .validation import REQUIRED, TableReader, check_name, printable
 from .vehicle import load_vehicle, resolve_vehicle
 
 __all__ = ["check_horizon", "Agent", "Gains", "MeasurementQuantizer", "InputQuantizer",
@@ -140,6 +140,39 @@ class ActuationSettings:
 
 
 @dataclasses.dataclass(frozen=True)
+class TuningOrigin:
+    """``[tuning]``: the study of `auvsym tune` a scenario (``tuned.toml``) came from."""
+
+    study: str  #: the study's digest (hex)
+    trial: int  #: the trial's number
+    directory: str  #: the tune's output directory, absolute, when it was written (``tune.json`` is there; "": unknown)
+
+    def to_dict(self):
+        return dataclasses.asdict(self)
+
+
+_HEX = re.compile(r"[0-9a-f]{16,64}")
+
+
+def _tuning(r):
+    """The optional [tuning] table (`TuningOrigin`): a hex study digest, a
+    trial number and an absolute directory of printable text (it is shown
+    and linked, never opened)."""
+    if not r.has("tuning"):
+        return None
+    t = r.table("tuning")
+    study = t.string("study", max_length=64)
+    if not _HEX.fullmatch(study):
+        raise t.error("study", study, "must be a study's digest: 16 to 64 lower-case hex digits")
+    trial = t.integer("trial", maximum=10 ** 9)
+    directory = t.string("directory", "", max_length=4096)
+    if directory and (not os.path.isabs(directory) or printable(directory) != directory):
+        raise t.error("directory", directory, "must be an absolute path of printable characters (or empty)")
+    t.finish()
+    return TuningOrigin(study, trial, directory)
+
+
+@dataclasses.dataclass(frozen=True)
 class Scenario:
     """A validated, immutable scenario."""
 
@@ -157,6 +190,8 @@ class Scenario:
     actuation: ActuationSettings = ActuationSettings()
     #: the links between the vehicles (`auvsym.links`); default the paper's ideal link
     links: LinkSettings = LinkSettings()
+    #: where `auvsym tune` found it (``[tuning]``, `TuningOrigin`; provenance: not in the digest)
+    tuning: "TuningOrigin | None" = None
     source: str = dataclasses.field(default="<memory>", compare=False)
 
     @property
@@ -273,6 +308,8 @@ class Scenario:
             dist = dataclasses.asdict(self.disturbance)
             dist["force"], dist["noise_bound"] = list(dist["force"]), list(dist["noise_bound"])
             d["disturbance"] = dist
+        if self.tuning is not None:
+            d["tuning"] = self.tuning.to_dict()
         return d
 
     @functools.cached_property
@@ -288,6 +325,7 @@ class Scenario:
             del d["actuation"]
         if self.links == LinkSettings():  # likewise the ideal link
             del d["links"]
+        d.pop("tuning", None)  # provenance: a tuned scenario runs as the same numbers set by hand
         if d["simulation"].get("substeps") == default_substeps(self.simulation.dt):
             del d["simulation"]["substeps"]  # the default's number given: the same run
         return content_digest(d)
@@ -388,11 +426,12 @@ def _build(r, base_dir, default_name, models=None):
     dist = _disturbance(r)
     actuation = _actuation(r, agents)
     links = _links(r, graph, meas, sim)
+    tuning = _tuning(r)
     r.finish()
     return Scenario(name=name, description=description, agents=tuple(agents), graph=graph,
                     gains=gains, measurement=meas, input=inp, reference=reference,
                     observer=obs, simulation=sim, disturbance=dist, actuation=actuation, links=links,
-                    source=r.src)
+                    tuning=tuning, source=r.src)
 
 
 def _links(r, graph, measurement, sim):
@@ -609,7 +648,7 @@ def _setting_slot(data, key):
     number or a string of a table (not a list, a boolean or a top-level
     string such as the description), else None."""
     *tables, leaf = key.split(".")
-    if not tables:
+    if not tables or tables[0] == "tuning":  # provenance, not a setting
         return None
     table = data
     for name in tables:
@@ -655,7 +694,7 @@ def scenario_to_toml(scenario):
         lines.append(f"[quantizer.{sub}]")
         lines += [f"{k} = {_toml(v)}" for k, v in d["quantizer"][sub].items()]
         lines.append("")
-    for section in ("reference", "observer", "simulation", "disturbance", "actuation", "links"):
+    for section in ("reference", "observer", "simulation", "disturbance", "actuation", "links", "tuning"):
         if section in d:
             lines.append(f"[{section}]")
             lines += [f"{k} = {_toml(v)}" for k, v in d[section].items()]

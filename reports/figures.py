@@ -501,3 +501,71 @@ def links_figure(rows, path):
             + (f"(whose error is {min(ideal):.3g} to {max(ideal):.3g} m). " if ideal else ". ")
             + "Right: the oldest message a receiver used. Look at where the error leaves the ideal link's: the "
               "slot and loss this fleet's formation stands; a cell marked diverged is a run that did.")
+
+
+def tune_figures(records, objectives, pareto, importances, out):
+    """The figures of a tune (`auvsym.tune.run_tune`): each objective over the
+    trials (feasible, infeasible; the best so far), the Pareto front of the
+    first two objectives (two or more), and the keys' importances (when
+    Optuna could estimate them).
+
+    Returns
+    -------
+    dict
+        Figure id -> path.
+    """
+    from pathlib import Path
+    out = Path(out)
+    figures = {}
+    done = [r for r in records if r["state"] == "complete"]
+    if not done:
+        return figures
+    path = out / "tune-history.png"
+    fig, axes = plt.subplots(len(objectives), 1, figsize=(6.4, 2.4 * len(objectives)), sharex=True, squeeze=False)
+    for ax, name in zip(axes[:, 0], objectives):
+        ok = [r for r in done if r["feasible"]]
+        bad = [r for r in done if not r["feasible"]]
+        ax.plot([r["number"] for r in ok], [r["objectives"][name] for r in ok], "o", ms=3, color=COLORS[0],
+                label="feasible")
+        ax.plot([r["number"] for r in bad], [r["objectives"][name] for r in bad], "x", ms=4, color=COLORS[3],
+                label="over a limit (saturation, force)")
+        if ok:
+            order = sorted(ok, key=lambda r: r["number"])
+            best = np.minimum.accumulate([r["objectives"][name] for r in order])
+            ax.step([r["number"] for r in order], best, where="post", color="k", lw=1, label="best so far")
+        ax.set_ylabel(name, fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    pruned = len(records) - len(done)
+    axes[0, 0].set_title(f"objectives over the trials ({len(done)} simulated, {pruned} pruned or failed)", fontsize=8)
+    axes[-1, 0].set_xlabel("trial")
+    _save(fig, path)
+    figures["tune-history"] = path
+    if len(objectives) >= 2:
+        path = out / "tune-pareto.png"
+        fig, ax = plt.subplots(figsize=(5.6, 4.2))
+        a, b = objectives[:2]
+        ok = [r for r in done if r["feasible"]]
+        ax.plot([r["objectives"][a] for r in ok], [r["objectives"][b] for r in ok], "o", ms=3, alpha=0.5,
+                color=COLORS[0], label="feasible trials")
+        front = sorted((r for r in ok if r["number"] in set(pareto)), key=lambda r: r["objectives"][a])
+        ax.plot([r["objectives"][a] for r in front], [r["objectives"][b] for r in front], "s-", ms=4,
+                color=COLORS[1], label="Pareto front")
+        ax.set_xlabel(a)
+        ax.set_ylabel(b)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        _save(fig, path)
+        figures["tune-pareto"] = path
+    if importances:
+        path = out / "tune-importances.png"
+        fig, axes = plt.subplots(1, len(importances), figsize=(4.2 * len(importances), 2.8), squeeze=False)
+        for ax, (name, imp) in zip(axes[0], importances.items()):
+            keys = list(imp)
+            ax.barh(range(len(keys)), [imp[k] for k in keys], color=COLORS[2])
+            ax.set_yticks(range(len(keys)), keys, fontsize=7)
+            ax.set_xlabel(f"importance for {name} (PED-ANOVA)", fontsize=7)
+            ax.invert_yaxis()
+        _save(fig, path)
+        figures["tune-importances"] = path
+    return figures

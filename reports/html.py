@@ -104,9 +104,20 @@ def _scenario(r, figure_paths):
                      + ("; ideal: the paper's assumption, every message at once, every period, none lost"
                         if sc["links"]["medium"] == "ideal" else ""))],
     ] + ([["disturbance", _e(", ".join(f"{k} = {fmt(v)}" for k, v in sc["disturbance"].items()))]]
-         if "disturbance" in sc else [])))
+         if "disturbance" in sc else [])
+      + ([["tuning", _tuning(sc["tuning"])]] if "tuning" in sc else [])))
     parts.append(_figure(r["figures"]["graph"], figure_paths))
     return parts
+
+
+def _tuning(t):
+    """The [tuning] row: the study it was found in, linked to its ``tune.json``."""
+    text = _e(f"tuned by auvsym tune: study {t['study'][:16]}, trial {fmt(t['trial'])}")
+    if not t["directory"]:
+        return text
+    from pathlib import Path
+    uri = Path(t["directory"], "tune.json").as_uri()  # percent-encoded: nothing of the path is markup
+    return f"{text}; the study: <a class='study' href=\"{html.escape(uri, quote=True)}\">{_e(uri)}</a>"
 
 
 def _verdicts(r, figure_paths):

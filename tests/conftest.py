@@ -1,6 +1,12 @@
-"""Shared fixtures: the built-in vehicle, the controller Function, scenarios."""
+"""Shared fixtures: the built-in vehicle, the controller Function, scenarios, a real Dask cluster."""
 
 import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -9,6 +15,8 @@ import pytest
 from auvsym.control_law import control_law, controller_symbols, OUTPUTS
 from auvsym.scenario import load_scenario
 from auvsym.vehicle import load_vehicle
+
+DASK = shutil.which("dask") or str(Path(sys.executable).parent / "dask")
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -54,3 +62,39 @@ def random_controller_inputs(rng, n):
                        10 ** rng.uniform(0, 3.5, n), 10 ** rng.uniform(-3, 0, n),
                        rng.uniform(0, 0.83, n), 10 ** rng.uniform(-3, 0, n)])
     return [eta, spread(6), spread(3), spread(3), spread(9), att, spread(3), gains]
+
+
+# ----- real clusters ----------------------------------------------------------------
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A `dask scheduler` and two `dask worker` processes on localhost (tcp),
+    each worker in a working, temporary and cache directory of its own."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    workers = []
+    for k in range(2):
+        home = tmp_path / f"worker{k}"
+        (home / "tmp").mkdir(parents=True)
+        env = {**os.environ, "TMPDIR": str(home / "tmp"), "AUVSYM_CACHE": str(home / "cache")}
+        p = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                              "--local-directory", str(home / "dask")], cwd=home, env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        procs.append(p)
+        workers.append(p)
+    from distributed import Client
+    with Client(address, timeout="30s") as c:
+        c.wait_for_workers(2, timeout=60)
+    yield address, workers
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()

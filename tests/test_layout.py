@@ -15,8 +15,10 @@ ROOT = Path(__file__).parents[1]
 UPPER = ("verification", "codegen", "reports")
 #: The modules that may tie the packages above the core together: the
 #: application layer (one run, which it shares with the sweeps; the sweep is
-#: one of its commands, its points run on Dask workers by its cluster).
-TIERS = {"auvsym.app", "auvsym.runs", "auvsym.sweep", "auvsym.sweep_point", "auvsym.sweep_cluster"}
+#: one of its commands, its points run on Dask workers by its cluster; the
+#: tuner likewise, its trials on the sweep's cluster).
+TIERS = {"auvsym.app", "auvsym.runs", "auvsym.sweep", "auvsym.sweep_point", "auvsym.sweep_cluster", "auvsym.tune",
+         "auvsym.tune_trial"}
 #: The command line, above the application layer: run by ``python -m auvsym``.
 CLI = {"auvsym.cli", "auvsym.__main__"}
 PACKAGES = {"auvsym": ROOT / "auvsym", **{f"auvsym.{p}": ROOT / p for p in UPPER}}

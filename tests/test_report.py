@@ -24,6 +24,8 @@ pytestmark = [pytest.mark.skipif(shutil.which("cc") is None, reason="no C compil
 PAPER = (Path(__file__).parents[1] / "auvsym" / "data" / "scenarios" / "paper.toml").read_text()
 #: The scenario's free-text description, shown on the page: markup in it must come out as text.
 HOSTILE = '<script>alert(1)</script> "><img src=x onerror=alert(1)>'
+#: The [tuning] table of the report's scenario: printable, so it loads, and markup in it must stay text.
+STUDY, TUNED_DIR = "0123456789abcdef" * 4, '/tmp/tune "><img src=x onerror=alert(1)> dir'
 SECTIONS = ("scenario", "verdicts", "slips", "figures", "bounds", "jumps", "load", "sweeps", "plausibility", "actuators",
             "stamp")
 
@@ -34,6 +36,8 @@ def short_paper(tmp_path_factory):
     path = d / "paper-short.toml"
     text = PAPER.replace("duration = 60.0", "duration = 2.0").replace('name = "paper"', 'name = "paper-short"')
     text = re.sub(r"(?m)^description = .*$", lambda _: f"description = '{HOSTILE}'", text)  # a TOML literal string
+    # as `auvsym tune` marks a tuned.toml (the report links the study), a hostile directory included
+    text += f"\n[tuning]\nstudy = \"{STUDY}\"\ntrial = 7\ndirectory = '{TUNED_DIR}'\n"
     path.write_text(text)
     return str(path)
 
@@ -222,7 +226,20 @@ def test_every_section_present_in_order_and_nothing_external(page):
     # self-contained: no script, no stylesheet link, every src a data URI
     assert not root.find_all("script") and not root.find_all("link")
     sources = [n.attrs.get("src") or n.attrs.get("href") for n in root.iter() if "src" in n.attrs or "href" in n.attrs]
+    study = Path(TUNED_DIR, "tune.json").as_uri()
+    # the one link out: the tuned scenario's study, percent-encoded (markup in the path is not markup)
+    assert sources.count(study) == 1 and "<" not in study and '"' not in study
+    (a,) = [n for n in root.iter() if n.attrs.get("href") == study]
+    assert a.tag == "a" and a.attrs.get("class") == "study" and a.children == [study]
+    sources.remove(study)
     assert sources and all(s.startswith("data:image/png;base64,") for s in sources), [s[:40] for s in sources]
+
+
+def test_a_tuned_scenario_says_so_and_links_its_study(page):
+    root, _, report = page
+    assert report["scenario"]["tuning"] == {"study": STUDY, "trial": 7, "directory": TUNED_DIR}
+    (row,) = [tr for tr in root.find_all("tr") if tr.elements("td") and tr.elements("td")[0].text == "tuning"]
+    assert row.elements("td")[1].text.startswith(f"tuned by auvsym tune: study {STUDY[:16]}, trial 7")
 
 
 def test_the_ledger_rows_are_report_json_s_row_by_row(page):

@@ -7,7 +7,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,7 +24,7 @@ from auvsym.sweep_files import METRIC_COLUMNS, STATUSES, RowStatus, SweepFiles, 
 from auvsym.sweep_point import perturbed
 
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
-DASK = shutil.which("dask") or str(Path(sys.executable).parent / "dask")
+
 
 
 @pytest.mark.parametrize("text, values", [("0.1,0.2,0.4", (0.1, 0.2, 0.4)), ("0:1:5", (0, 0.25, 0.5, 0.75, 1)),
@@ -170,40 +169,6 @@ def test_files_resume_drop_a_torn_line_and_never_mix_definitions(tmp_path):
 
 
 # ----- real clusters ----------------------------------------------------------------
-
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def cluster(tmp_path):
-    """A `dask scheduler` and two `dask worker` processes on localhost (tcp),
-    each worker in a working, temporary and cache directory of its own."""
-    port = free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
-    workers = []
-    for k in range(2):
-        home = tmp_path / f"worker{k}"
-        (home / "tmp").mkdir(parents=True)
-        env = {**os.environ, "TMPDIR": str(home / "tmp"), "AUVSYM_CACHE": str(home / "cache")}
-        p = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                              "--local-directory", str(home / "dask")], cwd=home, env=env,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        procs.append(p)
-        workers.append(p)
-    from distributed import Client
-    with Client(address, timeout="30s") as c:
-        c.wait_for_workers(2, timeout=60)
-    yield address, workers
-    for p in procs:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-        p.wait()
-
 
 def rows_of(out):
     return [json.loads(line) for line in (out / "points.jsonl").read_text().splitlines()]

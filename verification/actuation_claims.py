@@ -288,6 +288,50 @@ class CertifiedRegion:
             best = min(best, self._solve(which, z0), key=lambda b: b[0])
         return (*best, len(jobs) + len(polish))
 
+    def level(self, rng, starts, samples):
+        """``c*``, as ``certified-region`` finds it: `minimize` (`starts` IPOPT
+        starts per broken margin, at least 1), capped by the attitude domain,
+        then `samples` states inside that level, the smallest gauge of any
+        that saturates lowering it (the optimizer missed it).
+
+        Returns
+        -------
+        dict
+            ``c_star``, ``z`` and ``which`` (the saturating state and its
+            margin, or None), ``found_by`` (in words), ``bad`` (samples
+            inside the optimizer's level that saturate), ``c_opt`` (the
+            optimizer's level), ``cap`` and ``solves``.
+        """
+        c_opt, z_opt, which, solves = self.minimize(rng, max(1, starts), samples)
+        cap = 0.5 * self.e2_max ** 2
+        c_star, found_by = ((c_opt, f"the search: {samples} samples, {solves} IPOPT runs") if c_opt < cap else
+                            (cap, "the attitude domain searched"))
+        pts = self.samples(rng, c_star, samples)
+        g, m = self.evaluate(pts)
+        bad = np.flatnonzero(~(np.min(m, axis=1) > 0))  # a NaN margin is a violation
+        if bad.size:  # the optimizer missed these: the smallest gauge among them bounds c*
+            k = bad[np.argmin(g[bad])]
+            c_star, z_opt, which = float(g[k]), pts[k], int(np.argmin(m[k]))
+            found_by = "a sample the optimizer missed"
+        return {"c_star": float(c_star), "z": z_opt, "which": which, "found_by": found_by, "bad": int(bad.size),
+                "c_opt": c_opt, "cap": cap, "solves": solves}
+
+    def upper_bound(self, rng, samples, solves):
+        """A cheap upper bound of ``c*``: the smallest gauge of a saturating
+        state among `samples` random states (gauges up to the domain's), then
+        IPOPT from the `solves` lowest of them: ``(c, z, which)``, ``(inf,
+        None, None)`` if none saturates. A start whose gauge is at least `c`
+        lies outside ``Omega(c*)`` for sure (`auvsym.tune_trial` prunes by
+        it); below `c` it may still be outside: `minimize` decides."""
+        pts = self.samples(rng, 0.5 * self.e2_max ** 2, samples)
+        g, m = self.evaluate(pts)
+        broken = np.flatnonzero(~(m.min(axis=1) > 0))  # NaN saturates: never a pass
+        best = (math.inf, None, None)
+        for idx in broken[np.argsort(g[broken])][:solves]:
+            which = int(np.argmin(m[idx]))
+            best = min(best, (float(g[idx]), pts[idx], which), self._solve(which, pts[idx]), key=lambda b: b[0])
+        return best
+
     def _solve(self, which, z0):
         """IPOPT from `z0` for margin `which`: ``(gauge, z, margin index)`` of the
         saturating point it ends at (`_outward`), or ``(inf, None, None)``."""
@@ -425,22 +469,13 @@ def check_certified_region(scenario, theorem, checks, rng, samples, starts, cont
         reason = f"no region: {checks['full-actuation'].detail}; c* = 0"
         return [_region_fails(reason, level), _start_fails(reason)]
     region = CertifiedRegion(scenario, controller)
-    c_opt, z_opt, which, solves = region.minimize(rng, max(1, starts), samples)
-    cap = 0.5 * region.e2_max ** 2
-    c_star, found_by = ((c_opt, f"the search: {samples} samples, {solves} IPOPT runs") if c_opt < cap else
-                        (cap, "the attitude domain searched"))
-    pts = region.samples(rng, c_star, samples)
+    lv = region.level(rng, starts, samples)
+    c_star, z_opt, which, found_by, bad, c_opt, cap = (lv[k] for k in ("c_star", "z", "which", "found_by", "bad",
+                                                                           "c_opt", "cap"))
     gauge, _ = region.functions
-    g, m = region.evaluate(pts)
-    bad = np.flatnonzero(~(np.min(m, axis=1) > 0))  # a NaN margin is a violation
-    missed = ""
-    if bad.size:  # the optimizer missed these: the smallest gauge among them bounds c*
-        k = bad[np.argmin(g[bad])]
-        c_star, z_opt, which = float(g[k]), pts[k], int(np.argmin(m[k]))
-        found_by = "a sample the optimizer missed"
-        missed = f"; {bad.size} of {samples} samples inside the optimizer's level saturate"
+    missed = f"; {bad} of {samples} samples inside the optimizer's level saturate" if bad else ""
     g0, V3_0, Vn_0 = region.gauge_of(region.loop.initial_state)
-    base = (f"c* = {c_star:.6g} (by {found_by}), {samples} samples inside: {'all' if not bad.size else 'not all'} "
+    base = (f"c* = {c_star:.6g} (by {found_by}), {samples} samples inside: {'all' if not bad else 'not all'} "
             f"realizable{missed}")
     if z_opt is not None:
         agent, name, side = region.describe(which)
@@ -453,7 +488,7 @@ def check_certified_region(scenario, theorem, checks, rng, samples, starts, cont
     else:
         holds = c_star > level
         region_result = CheckResult(
-            "certified-region", REGION_CLAIM, "beyond", "numeric", holds, samples, int(bad.size), c_star - level, cx,
+            "certified-region", REGION_CLAIM, "beyond", "numeric", holds, samples, bad, c_star - level, cx,
             f"{base}; V3_ult = {level:.6g} ({why}): c* {'>' if holds else '<='} V3_ult")
     inside = g0 < c_star
     start = CheckResult(
