@@ -4,8 +4,11 @@
 
 * ``sweep``: `auvsym sweep` of 8 points of 10 s on ``paper-admissible``
   (``gains.k_ev`` over 8 values), on a local cluster of 1 worker and of 2;
-* ``tune``: `auvsym tune` of 16 trials on ``bluerov2-formation`` (``gains.k_e1``
-  and ``gains.k_ev``, 1 draw of 20 s each, no proof), 1 worker and 2.
+* ``tune``: `auvsym tune` of 100 trials on ``paper-admissible``
+  (``gains.k_ev`` and ``quantizer.input.delta``, 1 draw of 2 s each, no
+  proof), 1 worker and 2. (A tune is many trials: at 16 trials of the
+  BlueROV2 formation, 8 a minute on one worker, the cluster's start and each
+  worker's first trial were most of the wall time, and the ratio 1.19.)
 
 Each is timed from the call to its return (the cluster's start included),
 the compile cache warm (one run of each first), rounds interleaved; the
@@ -24,7 +27,7 @@ from auvsym import app
 from benchmarks import emit, spread
 
 SWEEP = ("paper-admissible", ["gains.k_ev=400,500,600,700,800,900,1000,1100"], 10.0)
-TUNE = ("bluerov2-formation", ["gains.k_e1=log:0.3:1.5", "gains.k_ev=log:3:40"], 16, 20.0)
+TUNE = ("paper-admissible", ["gains.k_ev=log:300:1200", "quantizer.input.delta=0.05:0.4"], 100, 2.0)
 
 
 def _sweep(workers, out):
