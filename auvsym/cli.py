@@ -390,8 +390,8 @@ def cmd_tune(args):
         print(f"  proof: {'holds' if proof['holds'] else 'FAILS'}: verify exit {proof['verify']['exit_code']}; "
               f"{len(proof['fresh']['draws'])} fresh draws: {proof['fresh']['diverged']} diverged, "
               f"{proof['fresh']['over_limits']} over a limit")
-        for why in proof["why"]:
-            print(f"    {why}")
+        for why in proof["why"]:  # a reason may quote an error's text: escaped for the terminal
+            print(f"    {printable(why)}")
         box = proof["certified_box"]
         if box is not None:
             print(f"    fresh draws starting inside the certified region Omega(c* = {box['c_star']:.4g}): "

@@ -54,7 +54,8 @@ from .scenario import WORD, scenario_to_toml
 from .sweep_cluster import check_scheduler, check_workers, cluster
 from .sweep_files import csv_cell
 from .tune_definition import OBJECTIVES
-from .tune_trial import PRUNED_BY, TRIAL_STATES, certify_start, needs_certificate, run_draws, run_trial
+from .tune_trial import (PRUNED_BY, TRIAL_STATES, TrialRecord, certify_start, feasible, merged_draws,
+                         needs_certificate, run_trial)
 from .validation import check_name, printable
 
 __all__ = ["TuneResult", "run_tune", "JOURNAL", "FILES", "pareto_front"]
@@ -156,8 +157,7 @@ def _finished(study, definition):
             cert = r.get("certified")
             if cert is not None:  # read back: its verdict recomputed from its numbers
                 cert = {**cert, "holds": "error" not in cert and cert["start_gauge"] < cert["c_star"]}
-            out.append({**r, "certified": cert,
-                        "feasible": r["state"] == "complete" and all(v <= 0 for v in r["constraints"].values())})
+            out.append({**r, "certified": cert, "feasible": feasible(r["state"], r["constraints"] or {})})
     return sorted(out, key=lambda r: r["number"])
 
 
@@ -212,9 +212,7 @@ def _dominated(record, others, names):
 
 
 def _failed_record(number, params, exc):
-    return {"number": number, "params": params, "state": "failed", "pruned_by": None,
-            "reason": f"{type(exc).__name__}: {exc}", "objectives": None, "constraints": None,
-            "draws": 0, "readings": None, "wall_time_s": 0.0, "feasible": False, "certified": None}
+    return TrialRecord(number, params, "failed", reason=f"{type(exc).__name__}: {exc}").to_dict()
 
 
 def _certified(record, cert):
@@ -228,7 +226,7 @@ def _certified(record, cert):
         if not cert["holds"]:
             record["reason"] = (f"the start's gauge {cert['start_gauge']:.6g} >= c* = {cert['c_star']:.6g}: outside "
                                 f"its certified region (certify_start, {cert['solves']} IPOPT runs)")
-    record["feasible"] = all(v <= 0 for v in record["constraints"].values())
+    record["feasible"] = feasible(record["state"], record["constraints"])
     return record
 
 
@@ -386,14 +384,10 @@ def _prove(definition, tuned, client, say):
                     progress=lambda s: say(f"verify: {s}"))  # `auvsym verify`'s defaults, the one table
     draws = range(definition.monte_carlo, definition.monte_carlo + definition.fresh)
     say(f"proving the best trial: {definition.fresh} fresh Monte-Carlo draws")
-    scattered = client.scatter(tuned, broadcast=True, hash=False)
-    futures = [client.submit(run_draws, scattered, definition.seed, [d], definition.duration,
-                             definition.max_saturated, definition.max_force, False, pure=False) for d in draws]
-    results = client.gather(futures)
-    diverged = [r["diverged"][1] for r in results if r["diverged"]]
-    failed = [r["failed"] for r in results if r["failed"]]
-    over = [d for r in results for d in r["over"]]
-    sat = max((r["saturated_max"] for r in results), default=0.0)
+    runs_ = merged_draws(client, tuned, definition.seed, draws, definition.duration, definition.max_saturated,
+                         definition.max_force)
+    diverged, failed, over, sat, force = (runs_[k] for k in ("diverged", "failed", "over", "saturated_max",
+                                                             "force_max"))
     fresh_holds = not (diverged or failed or over)
     verify_holds = ledger.exit_code == 0
     why = []
@@ -402,13 +396,12 @@ def _prove(definition, tuned, client, say):
     if diverged or failed:
         why.append(f"fresh draws: {len(diverged)} diverged, {len(failed)} failed" +
                    (f" ({(diverged or failed)[0]})" if diverged or failed else ""))
-    force = max((r["force_max"] for r in results), default=0.0)
     if over:
         why.append(f"fresh draws: {len(over)} over a limit: actuators at a limit for up to {100 * sat:.3g} % of "
                    f"the steps (allowed {100 * definition.max_saturated:g} %)" +
                    ("" if definition.max_force is None else
                     f", a commanded |tau| up to {force:.6g} (allowed {definition.max_force:g})"))
-    metrics = [m for r in results for m in r["metrics"]]
+    metrics = runs_["metrics"]
     box = _certified_box(tuned, ledger, definition.seed, draws)
     return {"holds": verify_holds and fresh_holds, "certified_box": box, "verify": {"exit_code": ledger.exit_code,
                                                              "blocking": [c.id for c in ledger.blocking],

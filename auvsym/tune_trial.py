@@ -45,7 +45,7 @@ from .sweep_point import admissibility, perturbed, simulation_columns
 from .tune_definition import OBJECTIVES
 
 __all__ = ["TrialRecord", "run_trial", "run_draws", "MODEL_CHECKS", "PRUNED_BY", "TRIAL_STATES", "model_checks",
-           "start_outside_region", "certify_start", "needs_certificate"]
+           "start_outside_region", "certify_start", "needs_certificate", "feasible", "merged_draws"]
 
 #: The model-level checks, in the order they run (cheapest first).
 MODEL_CHECKS = ("validation", "eq28", "tau-unique", "full-actuation", "sampling-period")
@@ -57,6 +57,11 @@ PRUNED_BY = (*MODEL_CHECKS, "certified-start", "divergence")
 REGION_SAMPLES, REGION_SOLVES = 8000, 10
 #: How a trial ends.
 TRIAL_STATES = ("complete", "pruned", "failed")
+
+
+def feasible(state, constraints):
+    """A trial's feasibility: complete, every constraint value <= 0 (Optuna's convention)."""
+    return state == "complete" and all(v <= 0 for v in constraints.values())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,8 +83,8 @@ class TrialRecord:
 
     @property
     def feasible(self):
-        """Complete with every constraint satisfied."""
-        return self.state == "complete" and all(v <= 0 for v in self.constraints.values())
+        """Complete with every constraint satisfied (`feasible`)."""
+        return feasible(self.state, self.constraints)
 
     def to_dict(self):
         return {**dataclasses.asdict(self), "feasible": self.feasible}
@@ -199,6 +204,22 @@ def _draw(sc, seed, d, duration, max_saturated, max_force, out):
         if sat > max_saturated or (max_force is not None and m["tau_peak"] > max_force):
             out["over"].append(d)
     return bool(out["diverged"] or out["failed"] or out["over"])
+
+
+def merged_draws(client, sc, seed, draws, duration, max_saturated, max_force=None):
+    """`run_draws` of each of `draws` as a task of its own on `client`, every
+    draw run (none stops the others), merged: ``metrics``, ``diverged`` and
+    ``failed`` (the reasons), ``over`` (the draws over a limit),
+    ``saturated_max``, ``force_max``."""
+    scattered = client.scatter(sc, broadcast=True, hash=False)
+    results = client.gather([client.submit(run_draws, scattered, seed, [d], duration, max_saturated, max_force, False,
+                                           pure=False) for d in draws])
+    return {"metrics": [m for r in results for m in r["metrics"]],
+            "diverged": [r["diverged"][1] for r in results if r["diverged"]],
+            "failed": [r["failed"] for r in results if r["failed"]],
+            "over": [d for r in results for d in r["over"]],
+            "saturated_max": max((r["saturated_max"] for r in results), default=0.0),
+            "force_max": max((r["force_max"] for r in results), default=0.0)}
 
 
 def objective_values(metrics, names, horizon, links):

@@ -31,7 +31,7 @@ from auvsym.files import plain
 from benchmarks import emit
 from auvsym.scenario import load_scenario
 from auvsym.sweep_cluster import cluster
-from auvsym.tune_trial import model_checks, objective_values, run_draws
+from auvsym.tune_trial import merged_draws, model_checks, objective_values
 
 SCENARIO = "bluerov2-formation"
 KEYS = ("gains.k_e1=log:0.05:2", "gains.k_e2=log:0.1:5", "gains.k_ev=log:1:60", "gains.epsilon=log:0.001:0.05")
@@ -43,13 +43,8 @@ def _say(text):
 
 
 def _draws(client, sc, seed, draws, duration):
-    """`run_draws` of each draw on the cluster, merged."""
-    results = client.gather([client.submit(run_draws, sc, seed, [d], duration, 0.0, None, False, pure=False)
-                             for d in draws])
-    return {"metrics": [m for r in results for m in r["metrics"]],
-            "diverged": sum(bool(r["diverged"]) for r in results), "failed": sum(bool(r["failed"]) for r in results),
-            "over": sum(len(r["over"]) for r in results),
-            "saturated_max": max(r["saturated_max"] for r in results)}
+    """The draws on the cluster, merged (`auvsym.tune_trial.merged_draws`, no limit on the force)."""
+    return merged_draws(client, sc, seed, draws, duration, 0.0)
 
 
 def _scaled(sc, s):
@@ -64,8 +59,8 @@ def baseline(client, sc, seed, draws, duration):
             r = _draws(client, _scaled(sc, s), seed, draws, duration)
         except ValueError:  # a scale the scenario's validation refuses (eq. (28) is checked later)
             return False
-        _say(f"baseline: s = {s:.4g}: {'no saturation' if r['over'] == 0 and not r['diverged'] else 'saturates'}")
-        return r["over"] == 0 and not r["diverged"] and not r["failed"]
+        _say(f"baseline: s = {s:.4g}: {'no saturation' if not r['over'] and not r['diverged'] else 'saturates'}")
+        return not r["over"] and not r["diverged"] and not r["failed"]
     lo, hi, evals = None, None, 0
     s = 1.0
     while evals < 20 and (lo is None or hi is None):
@@ -116,8 +111,8 @@ def main(argv=None):
                     "proof": proof, "trials_per_min": 60 * res.computed / tune_wall},
            "baseline": {"scale": s, "evaluations": evals, "wall_s": base_wall,
                         "gains": {k: getattr(base.gains, k) for k in (*SCALED, "epsilon")},
-                        "fresh_saturated_max": base_fresh["saturated_max"], "fresh_over": base_fresh["over"],
-                        "fresh_diverged": base_fresh["diverged"],
+                        "fresh_saturated_max": base_fresh["saturated_max"], "fresh_over": len(base_fresh["over"]),
+                        "fresh_diverged": len(base_fresh["diverged"]),
                         # the model-level checks the tune prunes by (eq. (28), ...): None when they all hold
                         "model_check_failing": (model_checks(base)[0] or [None])[0]},
            "fresh_steady_position_error_m": {"tuned": tuned_obj, "baseline": base_obj},
