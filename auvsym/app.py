@@ -17,7 +17,10 @@ directory's lock (`auvsym.files.output_dir`).
 
 import dataclasses
 import time
+import zlib
 from pathlib import Path
+
+import numpy as np
 
 from . import runs
 from .files import output_dir, remove
@@ -42,6 +45,7 @@ class CodegenResult:
 
     generated: object  #: auvsym.codegen.GeneratedController
     library: Path | None  #: the shared library, if compiled
+    target: dict | None = None  #: the manifest's ``target`` block (`auvsym.codegen.target`), if built
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,17 +113,43 @@ def simulate(scenario, out=None, controller=DEFAULTS.controller, duration=None, 
     return runs.simulate(scenario, compiled, progress, notify)
 
 
-def verify(scenario, samples=DEFAULTS.samples, seed=DEFAULTS.seed, progress=None, controller=None, falsify=None):
+def verify(scenario, samples=DEFAULTS.samples, seed=DEFAULTS.seed, progress=None, controller=None, falsify=None,
+           precision="double"):
     """The claims ledger of `scenario` (`auvsym.verification.verify`), for
     the paper's controller or a user's (`controller`: a UserController or a
     controller file's path); `falsify` optimizer starts per attacked check
-    (default `auvsym.run_plan.DEFAULTS`' ``falsify``, 0: sampling only)."""
+    (default `auvsym.run_plan.DEFAULTS`' ``falsify``, 0: sampling only).
+
+    `precision` ``"single"`` also compiles the single-precision C controllers
+    and measures their error against double on `samples` fleet samples
+    (`auvsym.verification.float32`), which ``float32-robust`` judges."""
+    from .codegen import check_precision
     from .verification import verify as _verify
-    return _verify(load(scenario), samples=samples, seed=seed, progress=progress,
-                   controller=user_controller(controller), falsify=DEFAULTS.falsify if falsify is None else falsify)
+    scenario, controller = load(scenario), user_controller(controller)
+    error = None
+    if check_precision(precision).value == "single":
+        error = float32_error(scenario, samples, seed, controller, progress)
+    return _verify(scenario, samples=samples, seed=seed, progress=progress,
+                   controller=controller, falsify=DEFAULTS.falsify if falsify is None else falsify,
+                   float32_error=error)
 
 
-def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=False, controller=None):
+def float32_error(scenario, samples=DEFAULTS.samples, seed=DEFAULTS.seed, controller=None, progress=None):
+    """The single-precision C controllers' error against double over
+    `samples` fleet samples (`auvsym.verification.float32.measure`): compiled
+    here, evaluated through their ``_in_double`` adapters."""
+    from .verification.float32 import actuator_capacity, measure
+    scenario = load(scenario)
+    (progress or (lambda _: None))("float32 (compiling the single-precision C)")
+    controller = user_controller(controller)
+    compiled = runs.compile_controllers(scenario, controller=controller, precision="single")
+    rng = np.random.default_rng([seed, zlib.crc32(b"float32-robust")])
+    double = None if controller is None else [controller.function] * scenario.n
+    return measure(scenario, list(compiled.functions), rng, samples, actuator_capacity(scenario), double)
+
+
+def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=False, controller=None,
+            precision="double", target=None, bench_rows=32, seed=DEFAULTS.seed):
     """Write the controller of agent `agent` (0-based) as embedded C: the
     paper's law, or a user's `controller` (a UserController or a controller
     file's path).
@@ -130,26 +160,68 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
         Default `default_out(scenario, "codegen")`.
     compile : bool
         Also build the shared library and check it against the CasADi Function.
+    precision : {"double", "single"}
+        The C's reals (`auvsym.codegen.precision`).
+    target : {"cortex-m4f"}, optional
+        Also write, build and measure the bare-metal bench for that target
+        (`auvsym.codegen.target`): size, stack, no heap, and, where
+        ``qemu-system-arm`` is installed, a run on QEMU's Cortex-M4 board
+        (instructions per call, outputs against the x86 build in ulps), on
+        `bench_rows` controller inputs of the verification's samplers
+        (seeded by `seed`). The manifest gets a ``target`` block.
 
     Returns
     -------
     CodegenResult
     """
-    from .codegen import CompilerError, check_request, compile_shared, find_compiler, generate
+    from .codegen import CompilerError, check_precision, check_request, compile_shared, find_compiler, generate
+    from .codegen.target import TARGETS
     scenario = load(scenario)
     controller = user_controller(controller)
     check_request(scenario, agent, prefix)
+    precision = check_precision(precision)
+    if target is not None and target not in TARGETS:
+        from .codegen import CodegenError
+        raise CodegenError(f"target {target!r}: must be one of {', '.join(TARGETS)}")
     out = Path(out) if out is not None else default_out(scenario, "codegen")
     with output_dir(out):  # held from generating to compiling
-        gen = generate(scenario, agent=agent, out_dir=out, prefix=prefix, controller=controller)
-        if not compile:
+        gen = generate(scenario, agent=agent, out_dir=out, prefix=prefix, controller=controller,
+                       precision=precision)
+        if not compile and target is None:
             return CodegenResult(gen, None)
         find_compiler()  # none: the sources and their manifest stay, for a machine that has one
         try:
-            return CodegenResult(gen, compile_shared(gen))
+            library = compile_shared(gen) if compile else None
+            built = None if target is None else _target(scenario, agent, gen, bench_rows, seed)
         except CompilerError:  # the compiler ran and failed: the manifest must not vouch for that code
             remove(gen.files["manifest"])
             raise
+        return CodegenResult(gen, library, built)
+
+
+def _target(scenario, agent, gen, rows, seed):
+    """Write, build and run the Cortex-M4F bench of `gen` (`auvsym.codegen.target`)."""
+    import shutil
+
+    from .codegen import CompilerError
+    from .codegen.generate import fill_template
+    from .codegen.target import (build_target, manifest_with_target, run_target, target_tools, write_target,
+                                 x86_testbench)
+    from .verification.float32 import controller_inputs
+    z, _ = controller_inputs(scenario, np.random.default_rng([seed, zlib.crc32(b"m4f-bench")]), rows)
+    inputs = z[:, agent, :]
+    write_target(gen, inputs, fill_template)
+    build = build_target(gen)
+    try:
+        host = x86_testbench(gen, build.work)
+        try:
+            target_tools(run=True)
+            run = run_target(gen, build, host, np.asarray(inputs, dtype=np.float32))
+        except CompilerError as exc:
+            run = {"skipped": str(exc)}
+        return manifest_with_target(gen, build, run)["target"]
+    finally:
+        shutil.rmtree(build.work, ignore_errors=True)
 
 
 def report(scenario, out=None, samples=DEFAULTS.samples, seed=DEFAULTS.seed, sweep_duration=DEFAULTS.sweep_duration,

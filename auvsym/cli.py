@@ -107,6 +107,9 @@ def _add_verify(sub):
                         f"the samples)")
     _falsify_arg(p)
     _controller_file_arg(p, "judge this controller instead of the paper's law")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="single: also compile the single-precision C controller, measure its error against "
+                        "double on the samples and judge it (float32-robust); default double (float32-robust n/a)")
     p.add_argument("--json", action="store_true", help="print the ledger as one JSON object")
 
 
@@ -119,6 +122,12 @@ def _add_codegen(sub):
     p.add_argument("--compile", action="store_true",
                    help="also build <prefix>.so with the system C compiler and load it with casadi.external")
     p.add_argument("--prefix", default="auvsym_controller", help="C symbol and file prefix")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="the C's reals: double (bit for bit the CasADi VM) or single (float arithmetic "
+                        "throughout, for an FPU without double; default double)")
+    p.add_argument("--target", choices=("cortex-m4f",),
+                   help="also build the bare-metal bench for this target with arm-none-eabi-gcc, measure its "
+                        "size, stack and heap, and run it on QEMU's Cortex-M4 board if qemu-system-arm is installed")
     _controller_file_arg(p, "export this controller instead of the paper's law")
     p.add_argument("--json", action="store_true", help="print the manifest as JSON")
 
@@ -263,7 +272,7 @@ def cmd_show(args):
 
 def cmd_verify(args):
     ledger = app.verify(args.scenario, samples=args.samples, seed=args.seed, progress=_progress,
-                        controller=args.controller, falsify=args.falsify)
+                        controller=args.controller, falsify=args.falsify, precision=args.precision)
     if args.json:
         print(json_text(ledger.to_json(), indent=1), end="")
     else:
@@ -274,7 +283,7 @@ def cmd_verify(args):
 def cmd_codegen(args):
     scenario = app.load(args.scenario)
     res = app.codegen(scenario, agent=args.agent - 1, out=args.out, prefix=args.prefix, compile=args.compile,
-                      controller=args.controller)
+                      controller=args.controller, precision=args.precision, target=args.target)
     gen = res.generated
     if args.json:
         print(json_text(gen.manifest, sort_keys=True), end="")
@@ -289,7 +298,38 @@ def cmd_codegen(args):
         print(f"  {res.library}  (loaded with casadi.external and checked against the CasADi Function)")
     print(f"build and test without Python: make -C {gen.out_dir} && "
           f"{gen.out_dir}/{gen.prefix}_testbench inputs.csv")
+    if res.target is not None:
+        _print_target(res.target)
     return EXIT_OK
+
+
+def _print_target(t):
+    """The Cortex-M4F build's measurements (`auvsym.codegen.target`)."""
+    size, own = t["size"]["controller_image"], t["size"]["controller_objects"]
+    print(f"cortex-m4f ({t['compiler']}): controller text {own['text']} B (with libm and start-up: "
+          f"{size['text']} B text, {size['data']} B data, {size['bss']} B bss)")
+    for entry, s in t["stack"].items():
+        if isinstance(s, dict) and "bytes" in s:
+            print(f"  worst-case stack of {entry}: {s['bytes']} B (via {' -> '.join(s['path'])})"
+                  + (f"; unbounded through {', '.join(s['unbounded'])}" if s["unbounded"] else ""))
+    heap = t["heap"]["forbidden_found"]
+    print("  no heap and no stdio linked" if not heap else f"  LINKED: {', '.join(heap)}")
+    q = t["qemu"]
+    if q is None or "skipped" in q:
+        print(f"  not run on QEMU: {q['skipped'] if q else 'no run'}")
+        return
+    e = q["eval"]
+    print(f"  on {q['board']}: {e['instructions_mean']:.0f} instructions a call on average "
+          f"({e['instructions_min']:.0f} to {e['instructions_max']:.0f}, {e['calls']} calls), "
+          f"stack used {q['stack_used_bytes']} B")
+    if "allocate" in q:
+        a = q["allocate"]
+        print(f"  allocation: {a['instructions_mean']:.0f} instructions on average (up to {a['instructions_max']:.0f}), "
+              f"stack used {a['stack_used_bytes']} B")
+    if "ulp_vs_x86" in q:
+        u = q["ulp_vs_x86"]
+        print(f"  against the x86 build: {u['rows_bit_equal']} of {u['rows']} rows bit-equal; ulps at the channel "
+              f"scale: " + ", ".join(f"{k} {v:g}" for k, v in u["at_channel_scale"].items()))
 
 
 class _Progress:

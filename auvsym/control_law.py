@@ -54,6 +54,10 @@ SECH2_X_STAR = 1.0 - 1.0 / X_STAR ** 2
 #: densest at the inflection, and an adversarial search); 2 leave 2.6e-5.
 #: `tests/test_control_law.py` checks the 1e-12 of SPEC section 6.
 SOLVE_ITERATIONS = 3
+#: What the Halley step adds to its denominator, per precision of the C: the
+#: smallest positive normal number of the type. It only turns 0/0 into a zero
+#: step; 1e-300 rounds to 0 in float, so single precision takes float's own.
+ZERO_GUARD = {"double": 1e-300, "single": 2.0 ** -126}
 #: ``delta`` above which the cubic guess is considered (below it the
 #: asymptotic guess is good everywhere), and the half-width in ``y`` of the
 #: window around ``x*`` where it replaces the asymptotic one.
@@ -92,7 +96,7 @@ def check_delta(delta):
 
 
 @functools.lru_cache(maxsize=None)
-def _tau_stages(n):
+def _tau_stages(n, guard=ZERO_GUARD["double"]):
     """The solve of eq. (49) on ``n`` channels as SX Functions, in call order.
 
     Each batch of library calls (the cubic guess's ``log`` and ``exp``, the
@@ -149,10 +153,10 @@ def _tau_stages(n):
     fp = 1 + sd * (th + y * sech2)
     fpp = 2 * sd * sech2 * (1 - y * th)
     # 2 fp^2 - f fpp >= 1.67 fp^2 > 0 on every iterate of the tests' grid; the
-    # 1e-300 only turns 0/0 (f = fp = 0: delta within an ulp of DELTA_MAX and
-    # y exactly x*) into a zero step
+    # the guard (1e-300 in double) only turns 0/0 (f = fp = 0: delta within an
+    # ulp of DELTA_MAX and y exactly x*) into a zero step
     stages["halley"] = ca.Function(
-        "tau_halley", [y, th, bb, sd], [y - 2 * f * fp / (2 * fp * fp - f * fpp + 1e-300)],
+        "tau_halley", [y, th, bb, sd], [y - 2 * f * fp / (2 * fp * fp - f * fpp + guard)],
         ["y", "tanh", "bb", "sd"], ["y_next"])
     # b = 0: tau = A (the unselected 0/0 is masked, in C as in the VM)
     stages["tau"] = ca.Function("tau_scale", [A, y, bb], [A * ca.if_else(bb > 0, y / bb, 1)],
@@ -160,7 +164,7 @@ def _tau_stages(n):
     return stages
 
 
-def solve_tau(A, e_v, epsilon, delta, iterations=SOLVE_ITERATIONS):
+def solve_tau(A, e_v, epsilon, delta, iterations=SOLVE_ITERATIONS, precision="double"):
     """Solve ``tau_k (1 + delta tanh(e_vk tau_k / epsilon)) = A_k`` elementwise.
 
     With ``b = A e_v / epsilon``, ``s = sign(b)`` and ``y = |e_v tau / epsilon|``
@@ -194,12 +198,14 @@ def solve_tau(A, e_v, epsilon, delta, iterations=SOLVE_ITERATIONS):
     ----------
     A, e_v : casadi SX or MX, shape (n,)
     epsilon, delta : scalar expressions
+    precision : {"double", "single"}
+        The C type the stages are generated for (`ZERO_GUARD`).
 
     Returns
     -------
     tau : same type as `A`, shape (n,)
     """
-    st = _tau_stages(A.numel())
+    st = _tau_stages(A.numel(), ZERO_GUARD[precision])
     bb, sd, cardano_arg = st["setup"](A, e_v, epsilon, delta)
     y = st["guess"](bb, sd, st["guess_calls"](cardano_arg), delta)
     for _ in range(iterations):
@@ -263,8 +269,12 @@ def controller_symbols():
 
 
 @functools.lru_cache(maxsize=None)
-def controller_function(vehicle, name="auvsym_controller"):
+def controller_function(vehicle, name="auvsym_controller", precision="double"):
     """The controller of one AUV of type `vehicle` as a named ``ca.Function``.
+
+    `precision` is that of the C it is generated as (``"double"`` or
+    ``"single"``): it picks the Halley step's `ZERO_GUARD`, the one constant
+    of the law that float cannot hold.
 
     Inputs and outputs are exactly `INPUTS` and `OUTPUTS`. The vehicle
     parameters are compiled in; gains are runtime inputs. An MX Function over
@@ -279,7 +289,7 @@ def controller_function(vehicle, name="auvsym_controller"):
                            [n for n, *_ in INPUTS], ["A", "e_v", "alpha"])
     args = [ca.MX.sym(n, size) for n, size, _, _ in INPUTS]
     A, e_v, alpha = explicit(*args)
-    tau = solve_tau(A, e_v, args[7][GAIN["epsilon"]], args[7][GAIN["delta"]])
+    tau = solve_tau(A, e_v, args[7][GAIN["epsilon"]], args[7][GAIN["delta"]], precision=precision)
     return ca.Function(name, args, [tau, e_v, alpha], [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
 
 

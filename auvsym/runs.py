@@ -72,9 +72,11 @@ def _scratch_dir():
     return Path(_SCRATCH[0])
 
 
-def compile_controllers(scenario, build_dir=None, controller=None):
+def compile_controllers(scenario, build_dir=None, controller=None, precision="double"):
     """Generate, compile and load the controller of each distinct vehicle,
-    or a user's `controller` (one library for every agent).
+    or a user's `controller` (one library for every agent), in `precision`
+    (``"single"``: the float C, loaded through its ``_in_double`` adapter, under
+    C names of their own so that both precisions can be loaded side by side).
 
     One library per vehicle, identified by its content
     (`auvsym.vehicle.Vehicle.digest`), never by its name: the directory and
@@ -98,32 +100,36 @@ def compile_controllers(scenario, build_dir=None, controller=None):
     -------
     CompiledControllers
     """
-    from .codegen import compile_shared, generate
+    from .codegen import compile_shared, double_entry, generate
     scenario = load(scenario)
+    tag = "" if precision == "double" else "_f32"
     controller = user_controller(controller)
     build = Path(build_dir) if build_dir is not None else _scratch_dir() / "controllers"
     functions, per_agent, libraries, allocations = [None] * scenario.n, [None] * scenario.n, [], {}
     if controller is not None:
-        groups = [(f"user-{controller.sha256[:24]}", f"auvsym_user_{controller.sha256[:12]}",
+        groups = [(f"user-{controller.sha256[:24]}{tag}", f"auvsym_user_{controller.sha256[:12]}{tag}",
                    list(range(scenario.n)))]
     else:
-        groups = [(digest[:24], f"auvsym_controller_{digest[:12]}", agents)
+        groups = [(f"{digest[:24]}{tag}", f"auvsym_controller_{digest[:12]}{tag}", agents)
                   for digest, (_, agents) in scenario.vehicles.items()]
     for name, prefix, agents in groups:
         out = build / name
         with output_dir(out, "controller directory"):
             # one C symbol per vehicle: a chunk compiled against several libraries
             # would otherwise bind every agent to the first library's controller
-            gen = generate(scenario, agent=agents[0], out_dir=out, prefix=prefix, controller=controller)
+            gen = generate(scenario, agent=agents[0], out_dir=out, prefix=prefix, controller=controller,
+                           precision=precision)
             # the controller function alone (no API, which carries the scenario's gains), at a stable path:
             # chunks linked to it are cached too, for every tuning
             so = str(compile_shared(gen, cached=True, api=False))
-        f = ca.external(gen.prefix, so)
+        entry = double_entry(gen, gen.prefix)
+        f = ca.external(entry, so)
         libraries.append(so)
         for i in agents:
-            functions[i], per_agent[i] = f, (gen.prefix, so)
+            functions[i], per_agent[i] = f, (entry, so)
         if gen.allocation is not None and controller is None:  # the library holds the vehicle's allocation too
-            allocations[scenario.agents[agents[0]].model.digest] = ca.external(gen.allocation.name(), so)
+            allocations[scenario.agents[agents[0]].model.digest] = ca.external(
+                double_entry(gen, gen.allocation.name()), so)
     return CompiledControllers(tuple(functions), tuple(sorted(libraries)), tuple(per_agent), allocations)
 
 

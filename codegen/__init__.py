@@ -7,8 +7,11 @@ Makefile and ``manifest.json``; `compile_shared` builds the ``.so`` and checks
 that ``casadi.external`` loads it.
 """
 
-from .generate import (CodegenError, CompilerError, GeneratedController, check_request, compile_shared,
+from .precision import Precision
+from .generate import (CodegenError, CompilerError, GeneratedController, check_precision, check_request,
+                       compile_flags, compile_shared, double_entry,
                        find_compiler, generate, validate_prefix)
 
-__all__ = ["CodegenError", "CompilerError", "GeneratedController", "check_request", "compile_shared",
+__all__ = ["CodegenError", "CompilerError", "GeneratedController", "check_precision", "check_request",
+           "compile_flags", "compile_shared", "double_entry", "Precision",
            "find_compiler", "generate", "validate_prefix"]

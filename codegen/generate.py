@@ -22,8 +22,11 @@ from auvsym.kinematics import PITCH_LIMIT
 from auvsym.toolchain import C_FLAGS, GENERATED_C_FLAGS, CompilerError, cached_library, find_compiler, run_compiler
 from auvsym.validation import c_comment_text, check_name
 
+from .precision import SINGLE_FLAGS, Precision, SinglePrecisionError, to_single
+
 __all__ = ["CodegenError", "CompilerError", "GeneratedController", "generate", "compile_shared",
-           "find_compiler", "validate_prefix", "check_request", "C_FLAGS", "GENERATED_C_FLAGS"]
+           "find_compiler", "validate_prefix", "check_request", "check_precision", "compile_flags",
+           "in_double_text", "double_entry", "fill_template", "C_FLAGS", "GENERATED_C_FLAGS"]
 
 _TEMPLATES = Path(__file__).parent / "templates"
 _C_KEYWORDS = {"auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
@@ -48,6 +51,7 @@ class GeneratedController:
     #: ``<prefix>_allocation`` (`auvsym.actuation.ActuatorLayer.allocation_export`) under
     #: ``[actuation] model = "vehicle"``, else None
     allocation: ca.Function | None = None
+    precision: Precision = Precision.DOUBLE
 
 
 #: Names of the C library a controller is linked with (C99's <math.h>,
@@ -99,11 +103,14 @@ def check_request(scenario, agent, prefix):
     validate_prefix(prefix)
 
 
-def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", controller=None):
+def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", controller=None, precision="double"):
     """Write the C controller of agent `agent` (0-based) of `scenario`: the
     paper's law for that agent's vehicle, or a user's `controller`
     (`auvsym.user_controller.UserController`, its interface checked when it
-    was loaded) under the C name `prefix`.
+    was loaded) under the C name `prefix`, in `precision` (``"double"``, or
+    ``"single"``: `codegen.precision`, every real a float and every
+    operation float arithmetic, with ``<prefix>_in_double.c`` for a double
+    host such as CasADi's ``external``).
 
     Files (``<prefix>`` = `prefix`): ``<prefix>.c``, ``<prefix>.h`` (CasADi),
     ``<prefix>_api.c``, ``<prefix>_api.h``, ``<prefix>_testbench.c``,
@@ -119,6 +126,7 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", contro
         cannot be created or written.
     """
     check_request(scenario, agent, prefix)
+    precision = check_precision(precision)
     gains = scenario.gains_vector()
     if not np.isfinite(gains).all():
         raise CodegenError(f"scenario {scenario.name!r}: gains {gains.tolist()} are not all finite")
@@ -128,7 +136,16 @@ def generate(scenario, agent=0, out_dir=None, prefix="auvsym_controller", contro
             raise CodegenError(f"{what} name {name!r}: {reason}")
     out = Path(out_dir) if out_dir is not None else Path(DEFAULT_ROOT) / scenario.name / "codegen"
     with output_dir(out):
-        return _generate(scenario, agent, out, prefix, gains, controller)
+        return _generate(scenario, agent, out, prefix, gains, controller, precision)
+
+
+def check_precision(precision):
+    """`precision` as a `Precision`, or `CodegenError` naming the choices."""
+    try:
+        return Precision(precision)
+    except ValueError:
+        raise CodegenError(f"precision {precision!r}: must be one of "
+                           f"{', '.join(p.value for p in Precision)}") from None
 
 
 def _renamed(f, name):
@@ -138,9 +155,12 @@ def _renamed(f, name):
     return ca.Function(name, args, f.call(args), [n for n, *_ in INPUTS], [n for n, *_ in OUTPUTS])
 
 
-def _generate(scenario, agent, out, prefix, gains, controller=None):
+def _generate(scenario, agent, out, prefix, gains, controller=None, precision=Precision.DOUBLE):
     vehicle = scenario.agents[agent].model
-    f = controller_function(vehicle, name=prefix) if controller is None else _renamed(controller.function, prefix)
+    f = (controller_function(vehicle, name=prefix, precision=precision.value) if controller is None
+         else _renamed(controller.function, prefix))
+    if precision is Precision.SINGLE:
+        f = _expanded(f)
     texts = {}
     what = "the controller" if controller is None else f"controller file {str(controller.path)!r}"
     plugin = _plugin_inside(f)
@@ -151,7 +171,8 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
     layer = actuator_layers(scenario).get(vehicle.digest)
     alloc = None if layer is None else layer.allocation_export(f"{prefix}_allocation")
     with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
+        cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False,
+                                              "casadi_real": precision.c_type})
         try:
             cg.add(f)
             if alloc is not None:
@@ -164,27 +185,22 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
         if "#error" in texts[f"{prefix}.c"]:
             raise CodegenError(f"{what}: CasADi cannot generate C for a part of it (its C holds an #error)")
         texts[f"{prefix}.h"] = (Path(tmp) / f"{prefix}.h").read_text()
+    single = precision is Precision.SINGLE
+    if single:
+        texts[f"{prefix}.c"] = _single_text(texts[f"{prefix}.c"], what)
     operations = operation_count(f)  # after the C: a Function CasADi cannot generate is refused there
 
-    # text from the scenario and vehicle files reaches the C only as validated
-    # names, escaped for a comment once more (defence in depth)
-    subst = {
-        "PREFIX": prefix, "GUARD": prefix.upper(), "VEHICLE": c_comment_text(_vehicle_label(scenario, vehicle)),
-        "SCENARIO": c_comment_text(scenario.name),
-        "AUVSYM_VERSION": auvsym.__version__, "PITCH_LIMIT": repr(float(PITCH_LIMIT)),
-        "DELTA_MAX": repr(float(DELTA_MAX)),
-        "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in gains),
-        "STACK_BYTES": str(8 * _stack_doubles(texts[f"{prefix}.c"]) + 8 * (f.sz_w() + 1)),
-        "OPERATIONS": str(operations), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
-        "GAINS": " ".join(GAINS), "N_GAINS": str(len(GAINS)),
-        "GAIN_INDEX": "\n".join(f"#define {prefix.upper()}_GAIN_{name.upper()} {k}" for k, name in enumerate(GAINS)),
-        **allocation_texts(prefix, layer, alloc),
-    }
+    subst = _substitutions(scenario, vehicle, f, prefix, gains, precision, texts[f"{prefix}.c"], operations,
+                           allocation_texts(prefix, layer, alloc))
     for template, name in (("api.h", f"{prefix}_api.h"), ("api.c", f"{prefix}_api.c"),
                            ("testbench.c", f"{prefix}_testbench.c"), ("Makefile", "Makefile")):
-        texts[name] = _fill((_TEMPLATES / template).read_text(), subst)
+        texts[name] = fill_template((_TEMPLATES / template).read_text(), subst)
+        if single and name.endswith(".c"):  # auvsym's own C: fabs, 0.0 and 1.0 of the API
+            texts[name] = to_single(texts[name])
+    if single:
+        texts[f"{prefix}_in_double.c"] = in_double_text(prefix, [f] + ([alloc] if alloc is not None else []))
 
-    manifest = _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller)
+    manifest = _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller, precision)
     manifest["actuation"] = _actuation_manifest(scenario, prefix, layer, alloc)
     texts["manifest.json"] = json_text(manifest, sort_keys=True)
     files = {}
@@ -192,9 +208,95 @@ def _generate(scenario, agent, out, prefix, gains, controller=None):
         files[name] = atomic_write(out / name, text)
     roles = {"c": f"{prefix}.c", "h": f"{prefix}.h", "api_c": f"{prefix}_api.c",
              "api_h": f"{prefix}_api.h", "testbench": f"{prefix}_testbench.c", "makefile": "Makefile",
-             "manifest": "manifest.json"}
+             "manifest": "manifest.json", **({"in_double": f"{prefix}_in_double.c"} if single else {})}
     return GeneratedController(out_dir=out, prefix=prefix, files={r: out / n for r, n in roles.items()},
-                               manifest=manifest, function=f, allocation=alloc)
+                               manifest=manifest, function=f, allocation=alloc, precision=precision)
+
+
+_PRECISION_DOC = {
+    Precision.DOUBLE: "double. Compiled without FMA contraction (-ffp-contract=off), the C computes bit for\n"
+                      " * bit what the CasADi virtual machine computes (SPEC section 10).",
+    Precision.SINGLE: "single. Every real is a float and every operation float arithmetic (the float\n"
+                      " * forms of the math functions, float constants): no double is left for an FPU\n"
+                      " * without double support to emulate. manifest.json says what float costs.",
+}
+
+
+def _real_bytes(precision):
+    return 8 if precision is Precision.DOUBLE else 4
+
+
+def _literal(x, precision):
+    """`x` as a C literal of `precision` (the shortest text that round-trips)."""
+    if precision is Precision.DOUBLE:
+        return repr(float(x))
+    return f"{np.format_float_positional(np.float32(x), unique=True, trim='0')}f"
+
+
+def in_double_text(prefix, functions):
+    """``<prefix>_in_double.c``: each single-precision `functions` (CasADi
+    Functions generated into ``<prefix>.c``) behind CasADi's external-function
+    ABI in double, as ``<name>_in_double``: the inputs rounded to float, the
+    float function called, its outputs widened. For a double host: CasADi's
+    ``external`` (the closed loop with the float C in it), a double
+    simulation. Its work memory is on its own stack."""
+    parts = [f"/* {prefix}_in_double.c -- the single-precision controller called from double: each\n"
+             f" * function of {prefix}.c as NAME_in_double, with CasADi's external-function ABI in double\n"
+             f" * (inputs rounded to float, outputs widened exactly). Generated by auvsym "
+             f"{auvsym.__version__}. */\n",
+             f'#include "{prefix}.h"\n']
+    template = (_TEMPLATES / "in_double.c").read_text()
+    template = template[template.index("*/\n") + 3:]  # the template's own comment stays out
+    for fn in functions:
+        nin, nout = fn.n_in(), fn.n_out()
+        parts.append("\n" + fill_template(template, {
+            "NAME": fn.name(), "NIN": str(nin), "NOUT": str(nout),
+            "NNZ_IN": ", ".join(str(fn.nnz_in(k)) for k in range(nin)),
+            "NNZ_OUT": ", ".join(str(fn.nnz_out(k)) for k in range(nout)),
+            "TOTAL_IN": str(sum(fn.nnz_in(k) for k in range(nin))),
+            "TOTAL_OUT": str(sum(fn.nnz_out(k) for k in range(nout)))}))
+    return "".join(parts)
+
+
+def _substitutions(scenario, vehicle, f, prefix, gains, precision, c_text, operations, allocation):
+    """The placeholders of the templates (`fill_template`)."""
+    single = precision is Precision.SINGLE
+    # text from the scenario and vehicle files reaches the C only as validated
+    # names, escaped for a comment once more (defence in depth)
+    return {
+        "PREFIX": prefix, "GUARD": prefix.upper(), "VEHICLE": c_comment_text(_vehicle_label(scenario, vehicle)),
+        "SCENARIO": c_comment_text(scenario.name),
+        "AUVSYM_VERSION": auvsym.__version__, "PITCH_LIMIT": _literal(PITCH_LIMIT, precision),
+        "DELTA_MAX": _literal(DELTA_MAX, precision),
+        "SCENARIO_GAINS": ", ".join(_literal(g, precision) for g in gains),
+        "STACK_BYTES": str(_real_bytes(precision) * (_stack_doubles(c_text) + f.sz_w() + 1)),
+        "REAL": precision.c_type, "PRECISION": precision.value, "DIGITS": str(precision.digits),
+        "PRECISION_DOC": _PRECISION_DOC[precision], "PRECISION_FLAGS": "".join(" " + w for w in SINGLE_FLAGS) if single else "",
+        "OPERATIONS": str(operations), "SOLVE_STEPS": str(SOLVE_ITERATIONS),
+        "GAINS": " ".join(GAINS), "N_GAINS": str(len(GAINS)),
+        "GAIN_INDEX": "\n".join(f"#define {prefix.upper()}_GAIN_{name.upper()} {k}" for k, name in enumerate(GAINS)),
+        **allocation,
+    }
+
+
+def _single_text(c_text, what):
+    """`c_text` in single precision (`to_single`), or `CodegenError` saying why not."""
+    try:
+        return to_single(c_text)
+    except SinglePrecisionError as exc:
+        raise CodegenError(f"{what}: {exc}") from None
+
+
+def _expanded(f):
+    """`f` as one SX Function where it expands (single precision: one
+    generated function with no work vector between stages, measured on the
+    Cortex-M4F: 13 % fewer instructions, 168 instead of 712 bytes of stack in
+    the API's frame); as it is otherwise. In double the MX Function stays,
+    which the CasADi VM runs bit for bit as its C."""
+    try:
+        return f.expand()
+    except RuntimeError:
+        return f
 
 
 def _plugin_inside(f):
@@ -222,7 +324,9 @@ def _vehicle_label(scenario, vehicle):
     return f"{' = '.join(names)} (vehicle digest {vehicle.digest[:12]})"
 
 
-def _fill(text, subst):
+def fill_template(text, subst):
+    """`text` with every ``@KEY@`` of `subst` replaced (a line holding only an
+    empty placeholder removed); an unfilled placeholder is an error."""
     for key, value in subst.items():  # a line holding only a placeholder with no text goes
         text = re.sub(rf"(?m)^[ \t]*@{key}@\n", "" if value == "" else f"@{key}@\n", text)
     for key, value in subst.items():
@@ -265,17 +369,17 @@ def allocation_texts(prefix, layer, alloc):
          f"#define {G}_N_ACTUATORS {m}\n"
          f"#define {G}_E_NOT_CONVERGED 7 /* allocate: the iteration bound was reached; u is within the limits, "
          f"not the minimizer */\n"
-         f"typedef struct {{\n    double nu[6];    /* own body velocity [m/s, rad/s] */\n"
-         f"    double tau_q[6]; /* the quantized command q(tau) [N, N m] */\n}} {P}_allocation_input;\n\n"
-         f"typedef struct {{\n    double u[{m}];           /* actuator commands, in the order above */\n"
-         f"    double tau_applied[6]; /* B(nu) u: the force the commands give once the actuators reach them "
-         f"[N, N m] */\n    double saturated[{m}];   /* 1 where a command is at a limit, else 0 */\n"
-         f"    double residual;       /* |B(nu) u - tau_q| [N] */\n}} {P}_allocation_output;\n\n"
+         f"typedef struct {{\n    {P}_real nu[6];    /* own body velocity [m/s, rad/s] */\n"
+         f"    {P}_real tau_q[6]; /* the quantized command q(tau) [N, N m] */\n}} {P}_allocation_input;\n\n"
+         f"typedef struct {{\n    {P}_real u[{m}];           /* actuator commands, in the order above */\n"
+         f"    {P}_real tau_applied[6]; /* B(nu) u: the force the commands give once the actuators reach them "
+         f"[N, N m] */\n    {P}_real saturated[{m}];   /* 1 where a command is at a limit, else 0 */\n"
+         f"    {P}_real residual;       /* |B(nu) u - tau_q| [N] */\n}} {P}_allocation_output;\n\n"
          f"int {P}_allocate(const {P}_allocation_input* in, {P}_allocation_output* out);\n")
     c = (f"\nint {P}_allocate(const {P}_allocation_input* in, {P}_allocation_output* out) {{\n"
          f"    const casadi_real* arg[{P}_allocation_SZ_ARG];\n    casadi_real* res[{P}_allocation_SZ_RES];\n"
          f"    casadi_int iw[{P}_allocation_SZ_IW + 1];\n    casadi_real w[{P}_allocation_SZ_W + 1];\n"
-         f"    {P}_allocation_output tmp;\n    double converged = 0.0;\n"
+         f"    {P}_allocation_output tmp;\n    {P}_real converged = 0.0;\n"
          f"    if (in == NULL || out == NULL) {{\n        return {G}_E_NULL;\n    }}\n"
          f"    if (!(all_finite(in->nu, 6) && all_finite(in->tau_q, 6))) {{\n        return {G}_E_NONFINITE_INPUT;\n    }}\n"
          f"    arg[0] = in->nu;\n    arg[1] = in->tau_q;\n    res[0] = tmp.u;\n    res[1] = tmp.tau_applied;\n"
@@ -319,12 +423,21 @@ def _actuation_manifest(scenario, prefix, layer, alloc):
                           for n, t, u, r, tc in _actuator_rows(layer)]}
 
 
+def compile_flags(precision, generated=False):
+    """The strict flags of the controller's C in `precision`: `C_FLAGS`
+    (hand-written) or `GENERATED_C_FLAGS`, and in single precision the
+    warnings that catch any double left (`SINGLE_FLAGS`), errors too."""
+    flags = GENERATED_C_FLAGS if generated else C_FLAGS
+    return flags + (SINGLE_FLAGS if Precision(precision) is Precision.SINGLE else [])
+
+
 def _stack_doubles(c_text):
     """Number of local scalars the generated function declares (a00, a01, ...)."""
     return len(set(re.findall(r"\ba(\d+)\b", c_text)))
 
 
-def _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller=None):
+def _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller=None,
+              precision=Precision.DOUBLE):
     def io(table):
         return [{"name": n, "size": s, "unit": u, "meaning": m} for n, s, u, m in table]
     return {
@@ -351,7 +464,10 @@ def _manifest(scenario, agent, vehicle, f, operations, prefix, texts, controller
         "tau_solver": {"method": "Halley steps from a clipped asymptotic or cubic guess",
                        "iterations": SOLVE_ITERATIONS, "relative_residual_max": 1e-12}
         if controller is None else {"method": "the user's controller's own"},
-        "compile_flags": {"generated": GENERATED_C_FLAGS, "hand_written": C_FLAGS},
+        "precision": {"real": precision.c_type, "name": precision.value,
+                      "note": "bit for bit the CasADi virtual machine" if precision is Precision.DOUBLE else
+                      "float arithmetic throughout; <prefix>_in_double.c calls it from a double host"},
+        "compile_flags": {"generated": compile_flags(precision, True), "hand_written": compile_flags(precision)},
         "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(texts.items())},
     }
 
@@ -391,7 +507,9 @@ def compile_shared(gen, check=True, cached=False, cache=True, api=True):
     CompilerError
     """
     so = gen.out_dir / (f"{gen.prefix}.so" if api else f"{gen.prefix}_core.so")
-    sources = ((gen.files["c"], GENERATED_C_FLAGS), *([(gen.files["api_c"], C_FLAGS)] if api else []))
+    sources = ((gen.files["c"], compile_flags(gen.precision, True)),
+               *([(gen.files["api_c"], compile_flags(gen.precision))] if api else []),
+               *([(gen.files["in_double"], compile_flags(gen.precision))] if "in_double" in gen.files else []))
     headers = (gen.files["h"], *([gen.files["api_h"]] if api else []))
     key = "\0".join([*(f"{' '.join(flags)}\0{src.read_text()}" for src, flags in sources),
                      *(h.read_text() for h in headers), find_compiler()])
@@ -409,13 +527,23 @@ def compile_shared(gen, check=True, cached=False, cache=True, api=True):
     if cached:
         so = library
     if check:
-        ext = ca.external(gen.prefix, str(so))
+        ext = ca.external(double_entry(gen, gen.prefix), str(so))
         rng = np.random.default_rng(0)
         args = [rng.normal(size=ext.size1_in(k)) for k in range(ext.n_in())]
         args[0][4] = 0.3  # a valid pitch
         args[7] = np.abs(args[7]) + 0.1
         args[7][GAIN["delta"]] = 0.2
+        # a load check (the library is this controller); float's own error is measured by
+        # auvsym.verification.float32 over the operating envelope, not assumed here
+        rel = 1e-12 if gen.precision is Precision.DOUBLE else 1e-4
         for a, b in zip(ext(*args), gen.function(*args)):
-            if np.abs(np.array(a) - np.array(b)).max() > 1e-12 * (1 + np.abs(np.array(b)).max()):
+            if np.abs(np.array(a) - np.array(b)).max() > rel * (1 + np.abs(np.array(b)).max()):
                 raise CompilerError(f"{so}: casadi.external disagrees with the CasADi Function")
     return so
+
+
+def double_entry(gen, name):
+    """The symbol through which a double host (``casadi.external``) calls the
+    generated function `name` of `gen`: `name` itself in double, its
+    ``_in_double`` adapter in single precision."""
+    return name if gen.precision is Precision.DOUBLE else f"{name}_in_double"

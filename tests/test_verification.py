@@ -102,6 +102,7 @@ PINNED = {
     "eq66-printed": "n/a", "eq66": "n/a", "eq73": "n/a", "node-V": "holds", "remark4": "fails", "sampling-period": "holds",
     "full-actuation": "n/a", "certified-region": "n/a", "certified-start": "n/a",  # the paper's ideal actuation
     "link-margin": "n/a",  # the paper's ideal link
+    "float32-robust": "n/a",  # measured only with --precision single (tests/test_embedded.py)
 }
 
 
@@ -207,7 +208,7 @@ def test_checks_that_do_not_apply_say_n_a_and_do_not_count(paper):
     led = app.verify(sc, samples=300, falsify=0)
     na = {c.id for c in led.checks if c.verdict == "n/a"}
     assert na == {"eq8-printed", "log-sector", "lemma1", "remark4", "eq73", "eq66-printed", "eq66", "full-actuation",
-                  "certified-region", "certified-start", "link-margin"}
+                  "certified-region", "certified-start", "link-margin", "float32-robust"}
     for cid in na:
         assert "not applicable" in led[cid].detail and led[cid].to_json()["verdict"] == "n/a"
     assert "n/a" in led.table()

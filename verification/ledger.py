@@ -12,7 +12,7 @@ from auvsym.budget import LONG_RUN_S, estimate_verification
 from auvsym.closed_loop import FleetClosedLoop
 from auvsym.run_plan import DEFAULTS
 
-from . import actuation_claims, control_claims, properties, quantizer_claims
+from . import actuation_claims, control_claims, float32, properties, quantizer_claims
 from .falsify import FALSIFY_STARTS
 from .lyapunov import FleetLyapunov, lyapunov_samples, lyapunov_verdicts
 from .observer_bound import observer_checks
@@ -25,7 +25,7 @@ __all__ = ["Ledger", "verify", "CHECK_IDS"]
 CHECK_IDS = ("P1", "P2-printed", "P2", "P3", "eq8-printed", "log-sector", "lemma1", "eq45",
              "eq28", "eq28-literal", "tau-unique", "tau-residual", "eq30", "eq34", "eq54",
              "eq54-repaired", "eq66-printed", "eq66", "eq73", "node-V", "remark4", "sampling-period",
-             "link-margin", "full-actuation", "certified-region", "certified-start")
+             "link-margin", "full-actuation", "certified-region", "certified-start", "float32-robust")
 
 
 #: The checks that decide admissibility, hence the exit code (SPEC section
@@ -217,7 +217,7 @@ def _lyapunov(scenario, theorem, rng, samples, controller, falsify, say):
 
 
 def verify(scenario, samples=DEFAULTS.samples, seed=0, tau_max=None, progress=None, controller=None,
-           falsify=FALSIFY_STARTS):
+           falsify=FALSIFY_STARTS, float32_error=None):
     """Run every check of the ledger on `scenario`.
 
     Parameters
@@ -240,6 +240,10 @@ def verify(scenario, samples=DEFAULTS.samples, seed=0, tau_max=None, progress=No
     falsify : int
         Optimizer starts per attacked inequality (`verification.falsify`);
         0 samples only.
+    float32_error : verification.float32.Float32Error, optional
+        What the single-precision C controller's rounding measured
+        (`verification.float32.measure`): ``float32-robust`` judges it; without
+        it that check is n/a.
 
     Returns
     -------
@@ -285,6 +289,7 @@ def verify(scenario, samples=DEFAULTS.samples, seed=0, tau_max=None, progress=No
         say("certified-region")
     checks += actuation_claims.check_certified_region(scenario, th, {c.id: c for c in checks},
                                                       _rng(seed, "certified-region"), samples, falsify, per_agent)
+    checks.append(float32.check_float32_robust(scenario, th, {c.id: c for c in checks}, float32_error))
     order = {cid: k for k, cid in enumerate(CHECK_IDS)}
     checks.sort(key=lambda c: order[c.id])
     return Ledger(scenario=scenario, theorem=th, checks=tuple(checks), samples=samples, seed=seed,

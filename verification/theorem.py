@@ -23,7 +23,8 @@ import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 from scipy.special import lambertw
 
-__all__ = ["TANH_CONSTANT", "TANH_CONSTANT_EXACT", "Theorem1", "theorem1", "repaired_constants", "eq28_sigma_max",
+__all__ = ["TANH_CONSTANT", "TANH_CONSTANT_EXACT", "Theorem1", "theorem1", "repaired_constants", "disturbance_bound",
+           "eq28_sigma_max",
            "theorem_kappa"]
 
 #: The constant of eq. (45) as printed.
@@ -123,7 +124,8 @@ def theorem1(scenario, beta=None, kappa=None):
     bounds = {}
     if applicable:
         bounds = _ultimate(kappa, beta, m_low)
-    disturbance = _disturbance_bound(scenario, l, m_bar, kappa) if scenario.disturbance is not None else None
+    disturbance = (disturbance_bound(scenario, l, m_bar, kappa, scenario.disturbance.d_bar)
+                   if scenario.disturbance is not None else None)
     if applicable and disturbance is not None:
         bounds["disturbance"] = disturbance                       # (76)
     return Theorem1(lambda_2=lam2, lambda_max=lmax, sigma=sigma,
@@ -216,11 +218,11 @@ def _ultimate(kappa, beta, m_low):
             "e_v": float(np.sqrt(2 * kappa / (beta * m_low))), "delta_theorem": float(np.sqrt(kappa / beta))}
 
 
-def _disturbance_bound(scenario, l, m_bar, kappa):
-    """Eqs. (73)-(76) with one chi for all agents, chosen in (0, 2 k_ev) to
-    minimize the bound kappa_d / beta_d (the paper leaves chi free)."""
+def disturbance_bound(scenario, l, m_bar, kappa, d_bar):
+    """Eqs. (73)-(76) for a disturbance bound `d_bar` (|d_i| <= d_bar), with
+    one chi for all agents, chosen in (0, 2 k_ev) to minimize the bound
+    kappa_d / beta_d (the paper leaves chi free)."""
     gains, n = scenario.gains, scenario.n
-    d_bar = scenario.disturbance.d_bar
 
     def ratio(chi):
         beta_d = min(2 * abs(l), 2 * gains.k_e2, 2 * (gains.k_ev - chi / 2) / m_bar)

@@ -2,7 +2,7 @@
 # No FMA contraction and no -ffast-math: the generated C then computes
 # bit for bit what the CasADi virtual machine computes (SPEC section 10).
 CC ?= cc
-CFLAGS ?= -std=c99 -O2 -ffp-contract=off -Wall -Wextra -pedantic
+CFLAGS ?= -std=c99 -O2 -ffp-contract=off -Wall -Wextra -pedantic@PRECISION_FLAGS@
 GENFLAGS = $(CFLAGS) -Wno-unused-parameter
 
 all: @PREFIX@.so @PREFIX@_testbench

@@ -8,9 +8,9 @@
 #define PITCH_LIMIT @PITCH_LIMIT@
 #define DELTA_MAX @DELTA_MAX@
 
-const double @PREFIX@_scenario_gains[@N_GAINS@] = {@SCENARIO_GAINS@};
+const @PREFIX@_real @PREFIX@_scenario_gains[@N_GAINS@] = {@SCENARIO_GAINS@};
 
-static int all_finite(const double* x, int n) {
+static int all_finite(const @PREFIX@_real* x, int n) {
     int i;
     for (i = 0; i < n; ++i) {
         if (!isfinite(x[i])) {
@@ -31,8 +31,7 @@ int @PREFIX@_eval(const @PREFIX@_input* in, @PREFIX@_output* out) {
     casadi_real* res[@PREFIX@_SZ_RES];
     casadi_int iw[@PREFIX@_SZ_IW + 1];
     casadi_real w[@PREFIX@_SZ_W + 1];
-    @PREFIX@_output tmp;
-    const double* g;
+    const @PREFIX@_real* g;
 
     if (in == NULL || out == NULL) {
         return @GUARD@_E_NULL;
@@ -57,14 +56,13 @@ int @PREFIX@_eval(const @PREFIX@_input* in, @PREFIX@_output* out) {
     arg[5] = in->att_ref;
     arg[6] = in->offset;
     arg[7] = in->gains;
-    res[0] = tmp.tau;
-    res[1] = tmp.e_v;
-    res[2] = tmp.alpha;
+    res[0] = out->tau; /* written in place: no copy of the outputs on the stack */
+    res[1] = out->e_v;
+    res[2] = out->alpha;
     if (@PREFIX@(arg, res, iw, w, 0) != 0) {
         return @GUARD@_E_EVAL;
     }
-    *out = tmp;
-    if (!(all_finite(tmp.tau, 6) && all_finite(tmp.e_v, 6) && all_finite(tmp.alpha, 6))) {
+    if (!(all_finite(out->tau, 6) && all_finite(out->e_v, 6) && all_finite(out->alpha, 6))) {
         return @GUARD@_E_NONFINITE_OUTPUT;
     }
     return @GUARD@_OK;

@@ -11,6 +11,8 @@
  *
  * Units: SI and radians. eta = [x y z phi theta psi] (NED, ZYX Euler angles),
  * nu = [u v w p q r] (body frame). gains = [@GAINS@].
+ *
+ * Precision: @PRECISION_DOC@
  */
 #ifndef @GUARD@_API_H
 #define @GUARD@_API_H
@@ -18,6 +20,9 @@
 #ifdef __cplusplus
 extern "C" {
 #endif
+
+/* The type of every real of this API: @REAL@ (@PRECISION@ precision). */
+typedef @REAL@ @PREFIX@_real;
 
 /* Index of each gain in @PREFIX@_input.gains. */
 @GAIN_INDEX@
@@ -33,28 +38,29 @@ extern "C" {
 
 /* Inputs, in the order and sizes of SPEC section 6. */
 typedef struct {
-    double eta[6];            /* own pose [m, rad] */
-    double nu[6];             /* own body velocity [m/s, rad/s] */
-    double consensus[3];      /* sum_j a_ij Q(e1i - e1j) from quantized relative measurements [m] */
-    double consensus_rate[3]; /* its time derivative: 0 under the logarithmic quantizer [m/s] */
-    double ref[9];            /* [eta1d, eta1d_dot, eta1d_ddot] [m, m/s, m/s^2] */
-    double att_ref[9];        /* [eta2d, eta2d_dot, eta2d_ddot] [rad, rad/s, rad/s^2] */
-    double offset[3];         /* formation offset d_i [m] */
-    double gains[@N_GAINS@];          /* [@GAINS@], indices below */
+    @PREFIX@_real eta[6];            /* own pose [m, rad] */
+    @PREFIX@_real nu[6];             /* own body velocity [m/s, rad/s] */
+    @PREFIX@_real consensus[3];      /* sum_j a_ij Q(e1i - e1j) from quantized relative measurements [m] */
+    @PREFIX@_real consensus_rate[3]; /* its time derivative: 0 under the logarithmic quantizer [m/s] */
+    @PREFIX@_real ref[9];            /* [eta1d, eta1d_dot, eta1d_ddot] [m, m/s, m/s^2] */
+    @PREFIX@_real att_ref[9];        /* [eta2d, eta2d_dot, eta2d_ddot] [rad, rad/s, rad/s^2] */
+    @PREFIX@_real offset[3];         /* formation offset d_i [m] */
+    @PREFIX@_real gains[@N_GAINS@];          /* [@GAINS@], indices below */
 } @PREFIX@_input;
 
 /* Outputs. tau goes to the actuators' hysteresis quantizer (eq. 9). */
 typedef struct {
-    double tau[6];   /* commanded generalized force [N, N m] */
-    double e_v[6];   /* velocity error nu - alpha [m/s, rad/s] */
-    double alpha[6]; /* virtual control [m/s, rad/s] */
+    @PREFIX@_real tau[6];   /* commanded generalized force [N, N m] */
+    @PREFIX@_real e_v[6];   /* velocity error nu - alpha [m/s, rad/s] */
+    @PREFIX@_real alpha[6]; /* virtual control [m/s, rad/s] */
 } @PREFIX@_output;
 
 /* The gains of scenario @SCENARIO@, ready to copy into @PREFIX@_input.gains. */
-extern const double @PREFIX@_scenario_gains[@N_GAINS@];
+extern const @PREFIX@_real @PREFIX@_scenario_gains[@N_GAINS@];
 
 /* Evaluate the controller. Returns @GUARD@_OK or an error status; on error
- * *out is left untouched except for @GUARD@_E_NONFINITE_OUTPUT. */
+ * *out is left untouched except for @GUARD@_E_EVAL and @GUARD@_E_NONFINITE_OUTPUT
+ * (the outputs are written in place, to keep them off the stack). */
 int @PREFIX@_eval(const @PREFIX@_input* in, @PREFIX@_output* out);
 @ALLOCATION_H@
 

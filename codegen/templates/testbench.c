@@ -6,8 +6,9 @@
  * skipped, and the first line may be a header (starting with a letter). A row must hold exactly 45 numbers and nothing else (spaces and
  * tabs around them allowed, at most LINE_MAX_CHARS characters): any other row
  * stops the run with exit status 2 and its line number. Writes one row per
- * input: status, tau[6], e_v[6], alpha[6], with 17 significant digits (exact
- * round trip of doubles); exit status 1 if any row's status is not OK.
+ * input: status, tau[6], e_v[6], alpha[6], with @DIGITS@ significant digits (exact
+ * round trip of the API's @REAL@); exit status 1 if any row's status is not OK.
+ * The inputs are read as doubles and rounded to @REAL@.
 @ALLOCATION_DOC@
  *
  * usage: @PREFIX@_testbench INPUT.csv [OUTPUT.csv]
@@ -54,21 +55,28 @@ static int parse_row(const char* line, double* v) {
     return *p == '\n' || *p == '\0';
 }
 
-static void fill(@PREFIX@_input* in, const double* v) {
-    memcpy(in->eta, v, 6 * sizeof(double));
-    memcpy(in->nu, v + 6, 6 * sizeof(double));
-    memcpy(in->consensus, v + 12, 3 * sizeof(double));
-    memcpy(in->consensus_rate, v + 15, 3 * sizeof(double));
-    memcpy(in->ref, v + 18, 9 * sizeof(double));
-    memcpy(in->att_ref, v + 27, 9 * sizeof(double));
-    memcpy(in->offset, v + 36, 3 * sizeof(double));
-    memcpy(in->gains, v + 39, 6 * sizeof(double));
-}
-
-static void write_vec(FILE* f, const double* x, int n) {
+static void copy_in(@PREFIX@_real* dst, const double* src, int n) {
     int i;
     for (i = 0; i < n; ++i) {
-        fprintf(f, ",%.17g", x[i]);
+        dst[i] = (@PREFIX@_real)src[i]; /* rounded to nearest in single precision */
+    }
+}
+
+static void fill(@PREFIX@_input* in, const double* v) {
+    copy_in(in->eta, v, 6);
+    copy_in(in->nu, v + 6, 6);
+    copy_in(in->consensus, v + 12, 3);
+    copy_in(in->consensus_rate, v + 15, 3);
+    copy_in(in->ref, v + 18, 9);
+    copy_in(in->att_ref, v + 27, 9);
+    copy_in(in->offset, v + 36, 3);
+    copy_in(in->gains, v + 39, 6);
+}
+
+static void write_vec(FILE* f, const @PREFIX@_real* x, int n) {
+    int i;
+    for (i = 0; i < n; ++i) {
+        fprintf(f, ",%.@DIGITS@g", (double)x[i]);
     }
 }
 
