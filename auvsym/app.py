@@ -65,25 +65,25 @@ class ReportResult:
 
 
 def plan(scenario, out=None, controller=DEFAULTS.controller, duration=None, dt=None, integrator=None,
-         save_every=None, jit=None):
+         save_every=None, jit=None, precision="double"):
     """The plan of one simulation (`auvsym.run_plan.make_plan`), every
     setting checked before any work: pass it to `simulate`.
 
     Parameters
     ----------
     scenario : Scenario, built-in name or TOML path
-    out, controller, duration, dt, integrator, save_every, jit :
+    out, controller, duration, dt, integrator, save_every, jit, precision :
         See `simulate`.
 
     Returns
     -------
     auvsym.run_plan.RunPlan
     """
-    return make_plan(load(scenario), duration, dt, integrator, controller, save_every, jit, out)
+    return make_plan(load(scenario), duration, dt, integrator, controller, save_every, jit, out, precision)
 
 
 def simulate(scenario, out=None, controller=DEFAULTS.controller, duration=None, dt=None, integrator=None,
-             save_every=None, jit=None, compiled=None, progress=None, notify=None):
+             save_every=None, jit=None, compiled=None, progress=None, notify=None, precision="double"):
     """Simulate the fleet in closed loop (SPEC section 10).
 
     Parameters
@@ -99,18 +99,65 @@ def simulate(scenario, out=None, controller=DEFAULTS.controller, duration=None, 
         ``casadi.external``, or as the CasADi Function (the trajectories are
         bit for bit the same); or a user's controller file, run as its
         generated C (``summary.controller_file`` names it).
-    duration, dt, integrator, save_every, jit :
-        See `auvsym.run_plan.make_plan`.
+    duration, dt, integrator, save_every, jit, precision :
+        See `auvsym.run_plan.make_plan` (``precision="single"``: the float C
+        controllers in the loop, `auvsym.codegen.precision`).
     compiled, progress, notify :
         See `auvsym.runs.simulate`, which runs the plan (its result, or its
         `DivergenceError` with the partial result, written to `out`).
     """
-    settings = (out, controller, duration, dt, integrator, save_every, jit)
+    settings = (out, controller, duration, dt, integrator, save_every, jit, precision)
     if not isinstance(scenario, RunPlan):  # refused here, before any work
         scenario = plan(scenario, *settings)
-    elif settings != (None, DEFAULTS.controller, None, None, None, None, None):
+    elif settings != (None, DEFAULTS.controller, None, None, None, None, None, "double"):
         raise TypeError("simulate: a RunPlan holds the run's settings; pass none beside it")
     return runs.simulate(scenario, compiled, progress, notify)
+
+
+def compare_precision(scenario, duration=None, save_every=None, progress=None):
+    """The closed loop with the single-precision C controllers against the
+    same run with the double ones (same scenario, seed and plant): how far
+    the trajectories part, the formation error of each, and how often the
+    hysteresis quantizers' outputs differ.
+
+    Returns
+    -------
+    dict
+        ``position_difference_max`` (m), ``attitude_difference_max`` (rad),
+        ``velocity_difference_max`` over the saved samples and
+        ``first_difference_t`` (s, None if none); per run the steady and
+        final formation errors and the switch count; ``q_tau_differs``: the
+        fraction of saved (sample, agent, channel) whose quantized command
+        differs, and the first time it did.
+    """
+    scenario = load(scenario)
+    say = progress or (lambda _: None)
+    runs_ = {}
+    for precision in ("double", "single"):
+        say(f"the closed loop with the {precision}-precision C controllers")
+        runs_[precision] = simulate(scenario, duration=duration, save_every=save_every, precision=precision)
+    d, s = runs_["double"], runs_["single"]
+    t = d.data["t"]
+    k = min(len(t), len(s.data["t"]))
+    diff = {key: np.abs(s.data[key][:k] - d.data[key][:k]) for key in ("eta", "nu")}
+    apart = np.flatnonzero((diff["eta"].reshape(k, -1) > 0).any(axis=1) | (diff["nu"].reshape(k, -1) > 0).any(axis=1))
+    q = s.data["q_tau"][:k] != d.data["q_tau"][:k]
+    q_rows = np.flatnonzero(q.reshape(k, -1).any(axis=1))
+
+    def run(r):
+        sm = r.summary
+        return {"completed": r.completed, "steady_formation_error_max": sm.steady_state.formation_error_max,
+                "final_formation_error_max": sm.final.formation_error_max,
+                "steady_position_error_max": sm.steady_state.position_error_max,
+                "switches": int(np.sum(sm.switches)), "wall_time_s": sm.wall_time_s}
+    return {"scenario": scenario.name, "duration": float(d.summary.duration), "dt": float(d.summary.dt),
+            "saved_samples": int(k), "save_every": int(round((t[1] - t[0]) / d.summary.dt)) if k > 1 else 1,
+            "position_difference_max": float(diff["eta"][..., 0:3].max()),
+            "attitude_difference_max": float(diff["eta"][..., 3:6].max()),
+            "velocity_difference_max": float(diff["nu"].max()),
+            "first_difference_t": float(t[apart[0]]) if apart.size else None,
+            "q_tau_differs": {"fraction": float(q.mean()), "first_t": float(t[q_rows[0]]) if q_rows.size else None},
+            "double": run(d), "single": run(s)}
 
 
 def verify(scenario, samples=DEFAULTS.samples, seed=DEFAULTS.seed, progress=None, controller=None, falsify=None,

@@ -148,6 +148,8 @@ def _add_simulate(sub):
     p.add_argument("--out", help="output directory (default auvsym-out/<scenario>/simulation/)")
     p.add_argument("--save-every", type=_positive_int, help=f"keep every k-th step (default: ~{1 / DEFAULTS.save_period:g} Hz)")
     p.add_argument("--no-jit", action="store_true", help="do not compile the step (slower, same result)")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="the C controllers' reals: double (default) or single (the float C in the loop)")
     p.add_argument("--json", action="store_true", help="print summary.json")
 
 
@@ -353,14 +355,15 @@ def cmd_simulate(args):
     scenario = app.load(args.scenario)
     plan = app.plan(scenario, args.out or app.default_out(scenario, "simulation"), controller=args.controller,
                     duration=args.duration, dt=args.dt, integrator=args.integrator, save_every=args.save_every,
-                    jit=False if args.no_jit else None)
+                    jit=False if args.no_jit else None, precision=args.precision)
     result = app.simulate(plan, progress=_Progress("simulating"), notify=_progress)
     s = result.summary
     if args.json:
         print(json_text(s.to_dict()), end="")
         return EXIT_OK
     print(f"{scenario.name}: {s.steps} steps of {s.dt:g} s ({s.duration:g} s), integrator "
-          f"{s.integrator}, controller {s.controller} (jit {s.jit}), {s.wall_time_s:.1f} s wall")
+          f"{s.integrator}, controller {s.controller}{' in single precision' if s.precision == 'single' else ''} "
+          f"(jit {s.jit}), {s.wall_time_s:.1f} s wall")
     for key, m in (("final", s.final), ("steady_state", s.steady_state)):
         print(f"  {key:<13} |e1| <= {m.position_error_max:.4g} m, |e2| <= {m.attitude_error_max:.4g} rad,"
               f" |e_v| <= {m.velocity_error_max:.4g}, formation {m.formation_error_max:.4g} m,"

@@ -28,8 +28,10 @@ from .toolchain import compiler_available
 from .user_controller import UserController, load_controller
 
 __all__ = ["ControllerSource", "JitMode", "Defaults", "DEFAULTS", "RunPlan", "make_plan", "controller_source",
-           "check_integrator", "jit_mode", "default_save_every", "JIT_MIN_STEPS"]
+           "check_integrator", "jit_mode", "default_save_every", "JIT_MIN_STEPS", "PRECISIONS"]
 
+#: The C controllers' precisions (`auvsym.codegen.precision.Precision`, which the core does not import).
+PRECISIONS = ("double", "single")
 #: Below this many steps a run with the CasADi controllers does not compile
 #: (the compile would cost more than it saves).
 JIT_MIN_STEPS = 60_000
@@ -128,6 +130,8 @@ class RunPlan:
     steps: int  #: control steps, ``round(duration / dt)``
     estimate: object  #: auvsym.budget.Estimate
     out: Path | None = None  #: where the run's files go (None: nowhere)
+    #: the C controllers' reals: "double" (bit for bit the CasADi VM) or "single" (`auvsym.codegen.precision`)
+    precision: str = "double"
 
     @property
     def compiled(self):
@@ -136,7 +140,7 @@ class RunPlan:
 
 
 def make_plan(scenario, duration=None, dt=None, integrator=None, controller=DEFAULTS.controller, save_every=None,
-              jit=None, out=None):
+              jit=None, out=None, precision="double"):
     """Resolve a run's settings against `scenario` and check them once.
 
     Parameters
@@ -153,6 +157,9 @@ def make_plan(scenario, duration=None, dt=None, integrator=None, controller=DEFA
         from `JIT_MIN_STEPS` steps, when there is a compiler).
     out : str or pathlib.Path, optional
         The run's output directory.
+    precision : {"double", "single"}
+        The C controllers' reals; single needs compiled controllers (``c``
+        or a controller file).
 
     Returns
     -------
@@ -168,6 +175,11 @@ def make_plan(scenario, duration=None, dt=None, integrator=None, controller=DEFA
         More control steps than supported, or more memory than the machine has.
     """
     source, user = controller_source(controller)
+    if precision not in PRECISIONS:
+        raise AuvsymError(f"precision {precision!r}: must be one of {', '.join(PRECISIONS)}")
+    if precision != "double" and not source.compiled:
+        raise AuvsymError(f"precision {precision!r} is that of the generated C: it needs the C controllers "
+                          f"(--controller c or a controller file), not the CasADi Functions")
     integrator = check_integrator(integrator or scenario.simulation.integrator)
     dt = float(dt if dt is not None else scenario.simulation.dt)
     duration = float(duration if duration is not None else scenario.simulation.duration)
@@ -183,7 +195,7 @@ def make_plan(scenario, duration=None, dt=None, integrator=None, controller=DEFA
     estimate = estimate_simulation(scenario.n, steps_exact, save_every, bool(jit) and source.compiled,
                                    key=f"duration {duration:g} s at dt {dt:g} s")
     return RunPlan(scenario, duration, dt, integrator, source, user, jit_mode(jit, integrator), save_every,
-                   int(round(steps_exact)), estimate, Path(out) if out is not None else None)
+                   int(round(steps_exact)), estimate, Path(out) if out is not None else None, precision)
 
 
 def _steps(duration, dt):

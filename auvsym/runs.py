@@ -158,14 +158,14 @@ def simulate(plan, compiled=None, progress=None, notify=None):
     run = dict(progress=progress, notify=notify)
     if plan.out is None:
         ctl = _controllers(plan, compiled, None, notify)
-        return _versus_ideal_link(plan, _labelled(simulate_plan(plan, **run, **ctl), plan.user), ctl, notify)
+        return _versus_ideal_link(plan, _labelled(simulate_plan(plan, **run, **ctl), plan), ctl, notify)
     with output_dir(plan.out) as out:
         invalidate(out)  # a complete result is marked by a new summary
         ctl = _controllers(plan, compiled, out / "controller", notify)
         try:
-            result = _versus_ideal_link(plan, _labelled(simulate_plan(plan, **run, **ctl), plan.user), ctl, notify)
+            result = _versus_ideal_link(plan, _labelled(simulate_plan(plan, **run, **ctl), plan), ctl, notify)
         except DivergenceError as exc:
-            write_outputs(_labelled(exc.result, plan.user), out)
+            write_outputs(_labelled(exc.result, plan), out)
             raise
         write_outputs(result, out)
         return result
@@ -193,11 +193,13 @@ def _versus_ideal_link(plan, result, ctl, notify):
     return dataclasses.replace(result, summary=dataclasses.replace(result.summary, links=links))
 
 
-def _labelled(result, user):
-    """`result` with the user's controller file named in its summary."""
-    if user is None:
-        return result
-    return dataclasses.replace(result, summary=dataclasses.replace(result.summary, controller_file=user.to_json()))
+def _labelled(result, plan):
+    """`result` with the controllers' precision and the user's controller
+    file (if one ran) in its summary."""
+    changes = {"precision": plan.precision}
+    if plan.user is not None:
+        changes["controller_file"] = plan.user.to_json()
+    return dataclasses.replace(result, summary=dataclasses.replace(result.summary, **changes))
 
 
 def _controllers(plan, compiled, build_dir, notify):
@@ -208,6 +210,6 @@ def _controllers(plan, compiled, build_dir, notify):
         if notify:
             notify("compiling the controllers" if plan.user is None
                    else f"compiling the controller ({plan.user.label})")
-        compiled = compile_controllers(plan.scenario, build_dir, plan.user)
+        compiled = compile_controllers(plan.scenario, build_dir, plan.user, plan.precision)
     return {"controllers": list(compiled.functions), "libraries": list(compiled.libraries),
             "allocations": compiled.allocations}

@@ -107,6 +107,8 @@ class Summary:
     #: the links' messages: sent, lost, their age at use, the bits against the
     #: channel (`auvsym.links.links_section`); None under the ideal link
     links: dict | None = None
+    #: the C controllers' reals: "double" or "single" (`auvsym.run_plan.RunPlan.precision`)
+    precision: str = "double"
 
     def to_dict(self):
         """Plain data in the layout of ``summary.json``."""

@@ -13,6 +13,11 @@ controller's objects, and the ulps against the x86 build. Beside them the
 x86 figure of the same run: ns per call of the double controller in a C
 loop (``bench_controller.c``, the generated code's flags), median of 5.
 
+Then the closed loop with the float C in it against double
+(`auvsym.app.compare_precision`), 60 s of each scenario: how far the
+trajectories part, the formation error of each, and the fraction of saved
+quantized commands that differ.
+
 The issue's bars: single, the law alone <= 6 000 instructions; with the
 allocation for 8 thrusters <= 30 000; stack <= 1 KiB and text <= 16 KiB for
 the law.
@@ -74,6 +79,9 @@ def main(argv=None):
                 if precision == "double" and scenario == "paper-admissible":
                     row["x86_double_ns_per_call"] = x86_ns(gen, work)
                 result[f"{scenario}/{precision}"] = row
+    for scenario in ("paper-admissible", "bluerov2-formation"):
+        print(f"{scenario}: the closed loop in single against double ...", file=sys.stderr, flush=True)
+        result[f"{scenario}/closed_loop"] = app.compare_precision(scenario)
     s, d = result["paper-admissible/single"], result["paper-admissible/double"]
     result["ratios"] = {
         "double_over_single_instructions": d["instructions"]["instructions_mean"] / s["instructions"]["instructions_mean"],

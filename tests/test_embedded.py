@@ -279,3 +279,33 @@ def test_cppcheck_on_the_allocation_of_eight_thrusters(tmp_path):
     need("cppcheck", "cppcheck")
     generate(load_scenario("bluerov2-formation"), out_dir=tmp_path, precision="single")
     _cppcheck(tmp_path)
+
+
+# ----- the closed loop with the float C in it -----------------------------------------------
+
+def test_the_closed_loop_with_the_float_controller_against_double():
+    """`compare_precision` against NumPy on the two runs' own data, and the
+    runs themselves: the summaries say which precision ran, the float loop
+    parts from the double one only through the quantized command (the plant
+    sees q(tau)), and the formation error stays within 1 mm of double's."""
+    cmp = app.compare_precision("paper-admissible", duration=2.0, save_every=1)
+    d = app.simulate("paper-admissible", duration=2.0, save_every=1)
+    s = app.simulate("paper-admissible", duration=2.0, save_every=1, precision="single")
+    assert (d.summary.precision, s.summary.precision) == ("double", "single")
+    assert cmp["position_difference_max"] == np.abs(s.data["eta"][..., :3] - d.data["eta"][..., :3]).max()
+    q = s.data["q_tau"] != d.data["q_tau"]
+    assert cmp["q_tau_differs"]["fraction"] == q.mean() > 0
+    first_q = d.data["t"][np.flatnonzero(q.reshape(len(q), -1).any(axis=1))[0]]
+    assert cmp["q_tau_differs"]["first_t"] == first_q
+    # before the first differing command the trajectories are the same to the bit
+    before = d.data["t"] <= first_q
+    assert (s.data["eta"][before] == d.data["eta"][before]).all()
+    assert cmp["first_difference_t"] > first_q
+    assert abs(cmp["single"]["steady_formation_error_max"] - cmp["double"]["steady_formation_error_max"]) < 1e-3
+
+
+def test_single_precision_needs_the_c_controllers():
+    with pytest.raises(Exception, match="needs the C controllers"):
+        app.plan("paper-admissible", controller="casadi", precision="single")
+    assert main(["simulate", "paper-admissible", "--controller", "casadi", "--precision", "single",
+                 "--duration", "0.01"]) == 2

@@ -108,16 +108,27 @@ static void copy_in(@PREFIX@_real* dst, const float* src, int n) {
 }
 
 static void load_row(@PREFIX@_input* in, const uint32_t* row) {
+    /* the 8 inputs in SPEC section 6 order */
+    @PREFIX@_real* const field[8] = {in->eta, in->nu, in->consensus, in->consensus_rate, in->ref, in->att_ref,
+                                     in->offset, in->gains};
+    static const int size[8] = {6, 6, 3, 3, 9, 9, 3, 6};
     float v[45];
+    int k, at = 0;
     memcpy(v, row, sizeof v);
-    copy_in(in->eta, v, 6);
-    copy_in(in->nu, v + 6, 6);
-    copy_in(in->consensus, v + 12, 3);
-    copy_in(in->consensus_rate, v + 15, 3);
-    copy_in(in->ref, v + 18, 9);
-    copy_in(in->att_ref, v + 27, 9);
-    copy_in(in->offset, v + 36, 3);
-    copy_in(in->gains, v + 39, 6);
+    for (k = 0; k < 8; ++k) {
+        copy_in(field[k], v + at, size[k]);
+        at += size[k];
+    }
+}
+
+/* "TAG row status ticks": the head of one call's line */
+static char* head(const char* tag, uint32_t r, int status, uint32_t ticks) {
+    char* p = put_text(line, tag);
+    p = put_uint(p, r);
+    p = put_text(p, " ");
+    p = put_uint(p, (uint32_t)status);
+    p = put_text(p, " ");
+    return put_uint(p, ticks);
 }
 
 int main(void) {
@@ -152,12 +163,7 @@ int main(void) {
         n = used(top);
         deepest = n > deepest ? n : deepest;
         failures += status != @GUARD@_OK;
-        p = put_text(line, "R ");
-        p = put_uint(p, r);
-        p = put_text(p, " ");
-        p = put_uint(p, (uint32_t)status);
-        p = put_text(p, " ");
-        p = put_uint(p, elapsed(t0, t1));
+        p = head("R ", r, status, elapsed(t0, t1));
         p = put_reals(p, out.tau, 6);
         p = put_reals(p, out.e_v, 6);
         emit(put_reals(p, out.alpha, 6));
@@ -176,12 +182,7 @@ int main(void) {
             deepest_alloc = n > deepest_alloc ? n : deepest_alloc;
             /* not converged within the bound is a valid answer (within the limits) */
             failures += status != @GUARD@_OK && status != @GUARD@_E_NOT_CONVERGED;
-            p = put_text(line, "A ");
-            p = put_uint(p, r);
-            p = put_text(p, " ");
-            p = put_uint(p, (uint32_t)status);
-            p = put_text(p, " ");
-            p = put_uint(p, elapsed(t0, t1));
+            p = head("A ", r, status, elapsed(t0, t1));
             p = put_reals(p, b.u, @GUARD@_N_ACTUATORS);
             p = put_reals(p, b.tau_applied, 6);
             p = put_reals(p, b.saturated, @GUARD@_N_ACTUATORS);
