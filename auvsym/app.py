@@ -263,9 +263,10 @@ def _target(scenario, agent, gen, rows, seed):
         host = x86_testbench(gen, build.work)
         try:
             target_tools(run=True)
-            run = run_target(gen, build, host, np.asarray(inputs, dtype=np.float32))
-        except CompilerError as exc:
+        except CompilerError as exc:  # no QEMU: built and measured, not run (a failed run raises below)
             run = {"skipped": str(exc)}
+        else:
+            run = run_target(gen, build, host, np.asarray(inputs, dtype=np.float32))
         return manifest_with_target(gen, build, run)["target"]
     finally:
         shutil.rmtree(build.work, ignore_errors=True)

@@ -153,7 +153,7 @@ def _tau_stages(n, guard=ZERO_GUARD["double"]):
     fp = 1 + sd * (th + y * sech2)
     fpp = 2 * sd * sech2 * (1 - y * th)
     # 2 fp^2 - f fpp >= 1.67 fp^2 > 0 on every iterate of the tests' grid; the
-    # the guard (1e-300 in double) only turns 0/0 (f = fp = 0: delta within an
+    # guard (1e-300 in double) only turns 0/0 (f = fp = 0: delta within an
     # ulp of DELTA_MAX and y exactly x*) into a zero step
     stages["halley"] = ca.Function(
         "tau_halley", [y, th, bb, sd], [y - 2 * f * fp / (2 * fp * fp - f * fpp + guard)],

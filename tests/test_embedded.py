@@ -309,3 +309,38 @@ def test_single_precision_needs_the_c_controllers():
         app.plan("paper-admissible", controller="casadi", precision="single")
     assert main(["simulate", "paper-admissible", "--controller", "casadi", "--precision", "single",
                  "--duration", "0.01"]) == 2
+
+
+def test_a_failed_run_on_qemu_is_an_error_not_a_skip(tmp_path, monkeypatch, capsys):
+    """A QEMU that starts and fails (a stand-in first on PATH, the real
+    cross compiler behind it): codegen exits 3 and leaves no manifest; only
+    a missing QEMU is recorded as not run."""
+    need("arm-none-eabi-gcc", "gcc-arm-none-eabi libnewlib-arm-none-eabi")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    fake = bin_dir / "qemu-system-arm"
+    fake.write_text("#!/bin/sh\necho 'qemu: board lost' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}:{os.environ['PATH']}")
+    assert main(["codegen", "paper-admissible", "--precision", "single", "--target", "cortex-m4f",
+                 "--out", str(tmp_path / "o")]) == 3
+    err = capsys.readouterr().err
+    assert "the bench on QEMU failed" in err and "board lost" in err
+    assert not (tmp_path / "o" / "manifest.json").exists()
+
+
+def test_without_qemu_the_target_is_built_and_measured_not_run(tmp_path, monkeypatch, capsys):
+    need("arm-none-eabi-gcc", "gcc-arm-none-eabi libnewlib-arm-none-eabi")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    # the cross tools and the host compiler's own (cc runs as and ld from PATH), no QEMU
+    for tool in ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "arm-none-eabi-objdump", "as", "ld"):
+        (bin_dir / tool).symlink_to(shutil.which(tool))
+    monkeypatch.setenv("PATH", str(bin_dir))
+    monkeypatch.setenv("CC", CC)
+    assert main(["codegen", "paper-admissible", "--precision", "single", "--target", "cortex-m4f",
+                 "--out", str(tmp_path / "o")]) == 0
+    assert "not run on QEMU" in capsys.readouterr().out
+    target = json.loads((tmp_path / "o" / "manifest.json").read_text())["target"]
+    assert "qemu-system-arm" in target["qemu"]["skipped"] and target["heap"]["forbidden_found"] == []
+    assert target["stack"]["auvsym_controller_eval"]["bytes"] > 0
