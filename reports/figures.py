@@ -46,7 +46,7 @@ def graph_figure(scenario, path):
     n, g = scenario.n, scenario.graph
     ang = 2 * np.pi * np.arange(n) / n + np.pi / 2
     pos = np.c_[np.cos(ang), np.sin(ang)]
-    fig, ax = plt.subplots(figsize=(3.6, 3.2))
+    fig, ax = plt.subplots(figsize=(4.2, 4.0))
     for (i, j), w in zip(g.edges, g.weights):
         ax.plot(*pos[[i, j]].T, color="0.5", lw=1 + w, zorder=1, label=None)
         ax.text(*(pos[i] + pos[j]) / 2, f"{w:g}", fontsize=8, color="0.3")
@@ -60,9 +60,9 @@ def graph_figure(scenario, path):
     ax.set_aspect("equal")
     ax.set_xlabel("layout x (-)")
     ax.set_ylabel("layout y (-)")
-    ax.set_title("communication graph (edge labels: weights a_ij)")
-    if any(a.pinned for a in scenario.agents):
-        ax.legend(loc="lower center", fontsize=7)
+    ax.set_title("communication graph\n(edge labels: weights a_ij)", fontsize=10)
+    if any(a.pinned for a in scenario.agents):  # below the axes, clear of the nodes and the labels
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=8, markerscale=0.5, frameon=False)
     _save(fig, path)
     return ("Communication graph of the scenario: agents as numbered nodes, edges with their weights "
             "a_ij. Look at which agents see the reference (outlined) and how many hops the others are away.")

@@ -6,13 +6,15 @@ Every number on the page goes through `fmt`, and every number of
 
 import base64
 import html
+import re
 
 __all__ = ["fmt", "render", "numbers"]
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
 padding:0 1em;color:#222;line-height:1.45}
-h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
+h1{font-size:1.6em}#at-a-glance{border:1px solid #ccc;padding:.4em .9em;background:#fafafa}
+.glance{font-size:1.15em}nav#contents ol{columns:2;margin:.3em 0}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
 table{border-collapse:collapse;margin:.6em 0;font-size:.9em}td,th{border:1px solid #ddd;padding:.25em .5em;
 vertical-align:top;text-align:left}th{background:#f4f4f4}.holds{color:#176c2d;font-weight:bold}
 .fails{color:#b3261e;font-weight:bold}figure{margin:1.5em 0}figcaption{font-size:.9em;color:#444;max-width:760px}
@@ -69,15 +71,36 @@ def _kv(d):
 def render(report, figure_paths):
     """The self-contained HTML page of `report` (figures embedded as data URIs)."""
     r = report
+    body = []
+    for section in _SECTIONS:
+        body += section(r, figure_paths)
+    body.append("<h2 id='stamp'>Reproducibility</h2>")
+    body.append(_kv(r["stamp"]))
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{_e(r['title'])}</title>"
              f"<style>{CSS}</style></head><body>", f"<h1>{_e(r['title'])}</h1>",
-             f"<p>{_e(r['summary'])}</p>"]
-    for section in _SECTIONS:
-        parts += section(r, figure_paths)
-    parts.append("<h2 id='stamp'>Reproducibility</h2>")
-    parts.append(_kv(r["stamp"]))
-    parts.append("</body></html>")
+             _glance(r["at_a_glance"]), f"<p>{_e(r['summary'])}</p>", _contents(body), *body, "</body></html>"]
     return "\n".join(parts)
+
+
+def _glance(g):
+    """The one-screen summary: the verdict, why, and three numbers."""
+    rows = [[_e(n["name"]), _e(fmt(n["value"])) + (f" {_e(n['unit'])}" if n["unit"] else ""),
+             _e(fmt(n["against"])) + (f" {_e(n['unit'])}" if n["unit"] else ""), _e(n["reading"])]
+            for n in g["numbers"]]
+    verdict = "admissible" if g["admissible"] else "not admissible"
+    return (f"<div id='at-a-glance'><p class='glance {'holds' if g['admissible'] else 'fails'}'>"
+            f"{_e(verdict.upper())}: {_e(g['why'])}</p>"
+            + _table(["at a glance", "value", "against", "reading"], rows, "glance-numbers") + "</div>")
+
+
+_H2 = re.compile(r"<h2 id='([a-z0-9-]+)'>(.*?)</h2>")
+
+
+def _contents(body):
+    """The table of contents: a link to every section's anchor, in order
+    (the headings are this module's own, their text already escaped)."""
+    items = [f"<li><a href='#{m.group(1)}'>{m.group(2)}</a></li>" for part in body for m in _H2.finditer(part)]
+    return "<nav id='contents'><p>Contents</p><ol>" + "".join(items) + "</ol></nav>"
 
 
 def _scenario(r, figure_paths):

@@ -233,6 +233,32 @@ def _verdict(scenario, led, summary):
             f"{PAPER_CLAIMS['attitude']} rad (band {BAND} m for convergence times).")
 
 
+def _at_a_glance(led, summary, theorem):
+    """The one-screen summary at the top: admissible or not, why, and the
+    three numbers a reviewer asks for first: eq. (28)'s margin, the
+    simulated steady-state position error against Theorem 1's bound (or the
+    paper's number where the theorem does not apply), and how many of the
+    paper's claims fail."""
+    ss = summary.steady_state
+    why = (f"every admissibility check holds ({', '.join(led['admissibility_checks'])})" if led["admissible"] else
+           f"{', '.join(led['blocking'])} fail{'s' if len(led['blocking']) == 1 else ''}")
+    bound = theorem.bounds.get("e_cc") if theorem.applicable else None
+    applying = [c for c in led["checks"] if c["verdict"] != "n/a"]
+    return {
+        "admissible": led["admissible"], "why": why,
+        "numbers": [
+            {"name": "eq. (28): sigma against sigma_max", "value": led["sigma"], "against": led["sigma_max"],
+             "unit": "", "reading": "holds" if led["sigma"] < led["sigma_max"] else "fails"},
+            {"name": "steady-state position error (simulation) against "
+                     + ("Theorem 1's bound |e_cc| (60)" if bound is not None else "the paper's claim"),
+             "value": ss.position_error_max, "against": bound if bound is not None else PAPER_CLAIMS["position"],
+             "unit": "m", "reading": "within" if ss.position_error_max is not None and ss.position_error_max <= (
+                 bound if bound is not None else PAPER_CLAIMS["position"]) else "beyond"},
+            {"name": "claims that fail, of those that apply", "value": len(led["failed"]),
+             "against": len(applying), "unit": "", "reading": ", ".join(led["failed"]) or "none"},
+        ]}
+
+
 def _actuators(actuated):
     """The report's ``actuators`` entry: which run flew the actuators, and what they did, in words."""
     if actuated is None:
@@ -280,6 +306,7 @@ def build_report(scenario, ledger, sim, sweeps, out_dir, progress=None, actuated
     report = {
         "title": f"auvsym report: {scenario.name}",
         "summary": _verdict(scenario, led, summary),
+        "at_a_glance": _at_a_glance(led, summary, theorem),
         "scenario": scenario.to_dict(),
         "verify": led,
         "simulation": summary.to_dict(),

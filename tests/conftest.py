@@ -17,6 +17,17 @@ from auvsym.scenario import load_scenario
 from auvsym.vehicle import load_vehicle
 
 DASK = shutil.which("dask") or str(Path(sys.executable).parent / "dask")
+#: Set by .ci/run where it installed the Debian tools: a missing one fails its tests instead of skipping them.
+REQUIRE_TOOLS = os.environ.get("AUVSYM_REQUIRE_TOOLS") == "1"
+
+
+def need(tool, package):
+    """Skip without the program `tool` (naming its Debian `package`); under
+    AUVSYM_REQUIRE_TOOLS=1 (CI) fail instead."""
+    if shutil.which(tool) is None:
+        if REQUIRE_TOOLS:
+            pytest.fail(f"{tool} missing, but AUVSYM_REQUIRE_TOOLS=1 (apt-get install {package})")
+        pytest.skip(f"needs {tool} (Debian: apt-get install {package})")
 
 
 @pytest.fixture(scope="session", autouse=True)

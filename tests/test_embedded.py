@@ -2,8 +2,8 @@
 Cortex-M4F (built with arm-none-eabi-gcc, run on QEMU's mps2-an386).
 
 The cross tools' tests skip where the Debian packages are missing, naming
-them; `.ci/run` installs them and sets AUVSYM_REQUIRE_TARGET=1, which turns
-a skip into a failure."""
+them; `.ci/run` installs them and sets AUVSYM_REQUIRE_TOOLS=1, which turns
+a skip into a failure (`conftest.need`)."""
 
 import json
 import os
@@ -23,19 +23,11 @@ from auvsym.control_law import OUTPUTS
 from auvsym.scenario import load_scenario
 from auvsym.verification.float32 import FLOAT32_MARGIN, check_float32_robust
 from auvsym.verification.theorem import theorem1
+from conftest import need
 
 CC = shutil.which("cc") or shutil.which("gcc")
-REQUIRED = os.environ.get("AUVSYM_REQUIRE_TARGET") == "1"
 pytestmark = [pytest.mark.skipif(CC is None, reason="no C compiler"), pytest.mark.xdist_group("embedded")]
 STRICT = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror"]
-
-
-def need(tool, package):
-    """Skip without `tool` (naming its Debian package), fail if CI requires it."""
-    if shutil.which(tool) is None:
-        if REQUIRED:
-            pytest.fail(f"{tool} missing, but AUVSYM_REQUIRE_TARGET=1 (apt-get install {package})")
-        pytest.skip(f"needs {tool} (Debian: apt-get install {package})")
 
 
 # ----- the rewriter, against hand-written expectations ------------------------------

@@ -34,7 +34,7 @@ LOAD = ("tests/test_channel_load.py", "not run")  # the synthetic signals: no si
 CODEGEN = ("tests/test_codegen.py", "status")
 OBSERVERS = ("tests/test_observers.py", None)
 VERIFICATION = ("tests/test_verification.py", "P1_holds_for_remus_and_fails")
-REPORT = ("tests/test_report.py", "well_formed or ledger_rows or description_is_text or every_image")
+REPORT = ("tests/test_report.py", "well_formed or ledger_rows or description_is_text or every_image or in_the_browser")
 
 #: (id, file, original text (occurs exactly once), replacement, what it gets wrong, catcher)
 SLIPS = [

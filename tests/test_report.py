@@ -227,12 +227,32 @@ def test_every_section_present_in_order_and_nothing_external(page):
     assert not root.find_all("script") and not root.find_all("link")
     sources = [n.attrs.get("src") or n.attrs.get("href") for n in root.iter() if "src" in n.attrs or "href" in n.attrs]
     study = Path(TUNED_DIR, "tune.json").as_uri()
+    # the table of contents: an in-page link to each section, in order, and nothing else in-page
+    anchors = [x for x in sources if x.startswith("#")]
+    assert anchors == [f"#{sec}" for sec in SECTIONS]
+    sources = [x for x in sources if not x.startswith("#")]
     # the one link out: the tuned scenario's study, percent-encoded (markup in the path is not markup)
     assert sources.count(study) == 1 and "<" not in study and '"' not in study
     (a,) = [n for n in root.iter() if n.attrs.get("href") == study]
     assert a.tag == "a" and a.attrs.get("class") == "study" and a.children == [study]
     sources.remove(study)
     assert sources and all(s.startswith("data:image/png;base64,") for s in sources), [s[:40] for s in sources]
+
+
+def test_the_page_opens_with_its_verdict_why_and_three_numbers(page):
+    root, _, report = page
+    g, led = report["at_a_glance"], report["verify"]
+    box = by_id(root, "at-a-glance")
+    (verdict,) = box.elements("p")
+    assert verdict.text.startswith("ADMISSIBLE: " if led["admissible"] else "NOT ADMISSIBLE: ")
+    assert g["admissible"] == led["admissible"] and verdict.text.endswith(g["why"])
+    assert all(b in g["why"] for b in led["blocking"])
+    header, *rows = by_id(root, "glance-numbers").elements("tr")
+    assert [tr.elements("td")[0].text for tr in rows] == [n["name"] for n in g["numbers"]]
+    assert (g["numbers"][0]["value"], g["numbers"][0]["against"]) == (led["sigma"], led["sigma_max"])
+    assert g["numbers"][1]["value"] == report["simulation"]["steady_state"]["position_error_max"]
+    assert g["numbers"][2]["value"] == len(led["failed"])
+    assert g["numbers"][2]["against"] == sum(c["verdict"] != "n/a" for c in led["checks"])
 
 
 def test_a_tuned_scenario_says_so_and_links_its_study(page):
@@ -461,3 +481,79 @@ def test_the_report_of_an_acoustic_fleet_has_its_links_and_every_number(tmp_path
     shown = set(re.findall(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]\d+)?(?![\w]|\.\d)", text))
     missing = [x for x in numbers(report) if fmt(x) not in shown]
     assert not missing, missing[:20]
+
+
+# ----- the page in a real browser (Debian's chromium, driven by Playwright) -------------------
+
+BROWSER_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+VIEWPORT = {"width": 1280, "height": 900}
+
+
+@pytest.fixture(scope="module")
+def browser(report_run, tmp_path_factory):
+    """index.html opened by headless Chromium: what the page logged and
+    requested, what the DOM holds, and a screenshot."""
+    from conftest import need
+    need("chromium", "chromium")
+    playwright = pytest.importorskip("playwright.sync_api")
+    _, out = report_run
+    shot = tmp_path_factory.mktemp("shot") / "page.png"
+    seen = {"console": [], "requests": []}
+    with playwright.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=shutil.which("chromium"), args=BROWSER_ARGS)
+        try:
+            pg = b.new_page(viewport=VIEWPORT)
+            pg.on("console", lambda m: seen["console"].append((m.type, m.text)))
+            pg.on("pageerror", lambda e: seen["console"].append(("pageerror", str(e))))
+            pg.on("request", lambda r: seen["requests"].append(r.url))
+            url = (out / "index.html").as_uri()
+            pg.goto(url, wait_until="load")
+            seen["url"] = url
+            seen["images"] = pg.evaluate("Array.from(document.images, i => [i.complete, i.naturalWidth, "
+                                         "i.naturalHeight, i.alt])")
+            seen["ledger"] = pg.evaluate("Array.from(document.querySelectorAll('#ledger tr')).slice(1).map("
+                                         "tr => [tr.cells[0].innerText, tr.cells[2].innerText])")
+            seen["contents"] = pg.evaluate("Array.from(document.querySelectorAll('#contents a'), a => "
+                                           "[a.getAttribute('href'), !!document.getElementById("
+                                           "a.getAttribute('href').slice(1))])")
+            seen["glance_bottom"] = pg.evaluate("document.getElementById('at-a-glance').getBoundingClientRect()"
+                                                ".bottom")
+            pg.screenshot(path=str(shot))
+        finally:
+            b.close()
+    seen["shot"] = matplotlib.image.imread(str(shot))
+    return seen
+
+
+def test_in_the_browser_no_console_error_and_no_network_request(browser):
+    assert [m for m in browser["console"] if m[0] in ("error", "pageerror")] == []
+    assert browser["requests"] == [browser["url"]]  # the page itself; its figures are data URIs
+
+
+def test_in_the_browser_every_image_decodes(browser, report_run):
+    _, out = report_run
+    report = json.loads((out / "report.json").read_text())
+    assert len(browser["images"]) == len(report["figures"]) == 12
+    for complete, width, height, alt in browser["images"]:
+        assert complete and width > 100 and height > 100, alt
+
+
+def test_in_the_browser_the_ledger_is_report_json_s(browser, report_run):
+    _, out = report_run
+    report = json.loads((out / "report.json").read_text())
+    assert [(i, v.lower()) for i, v in browser["ledger"]] == [(c["id"], c["verdict"]) for c in report["verify"]["checks"]]
+
+
+def test_in_the_browser_the_contents_lead_to_every_section_and_the_verdict_is_on_the_first_screen(browser):
+    assert [href for href, _ in browser["contents"]] == [f"#{s}" for s in SECTIONS]
+    assert all(found for _, found in browser["contents"])
+    assert 0 < browser["glance_bottom"] <= VIEWPORT["height"]
+
+
+def test_in_the_browser_the_screenshot_is_not_blank(browser):
+    px = browser["shot"][..., :3]
+    assert px.shape[:2] == (VIEWPORT["height"], VIEWPORT["width"])
+    dark = (px.mean(axis=2) < 0.5).mean()  # text and table rules: a share of the screen, not none, not all
+    assert 0.01 < dark < 0.5, dark
+    assert len(np.unique((px * 255).astype(np.uint8).reshape(-1, 3), axis=0)) > 50  # text, colours, rules
