@@ -46,6 +46,7 @@ class CodegenResult:
     generated: object  #: auvsym.codegen.GeneratedController
     library: Path | None  #: the shared library, if compiled
     target: dict | None = None  #: the manifest's ``target`` block (`auvsym.codegen.target`), if built
+    fmus: dict = dataclasses.field(default_factory=dict)  #: ``{"controller": path, "plant": path}`` with ``fmu``
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,7 +197,7 @@ def float32_error(scenario, samples=DEFAULTS.samples, seed=DEFAULTS.seed, contro
 
 
 def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=False, controller=None,
-            precision="double", target=None, bench_rows=32, seed=DEFAULTS.seed):
+            precision="double", target=None, bench_rows=32, seed=DEFAULTS.seed, fmu=False):
     """Write the controller of agent `agent` (0-based) as embedded C: the
     paper's law, or a user's `controller` (a UserController or a controller
     file's path).
@@ -216,6 +217,11 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
         (instructions per call, outputs against the x86 build in ulps), on
         `bench_rows` controller inputs of the verification's samplers
         (seeded by `seed`). The manifest gets a ``target`` block.
+    fmu : bool
+        Also write ``<prefix>.fmu`` (the controller, FMI 2.0 Co-Simulation)
+        and, under the paper's ideal actuation, ``<prefix>_plant.fmu`` (the
+        vehicle as the simulation steps it): `auvsym.codegen.fmu`. The paper's
+        law in double precision only.
 
     Returns
     -------
@@ -230,20 +236,34 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
     if target is not None and target not in TARGETS:
         from .codegen import CodegenError
         raise CodegenError(f"target {target!r}: must be one of {', '.join(TARGETS)}")
+    if fmu and (controller is not None or precision.value != "double"):
+        from .codegen import CodegenError
+        raise CodegenError("--fmu exports the paper's law in double precision (not a controller file, not single)")
     out = Path(out) if out is not None else default_out(scenario, "codegen")
     with output_dir(out):  # held from generating to compiling
         gen = generate(scenario, agent=agent, out_dir=out, prefix=prefix, controller=controller,
                        precision=precision)
-        if not compile and target is None:
+        if not compile and target is None and not fmu:
             return CodegenResult(gen, None)
         find_compiler()  # none: the sources and their manifest stay, for a machine that has one
         try:
             library = compile_shared(gen) if compile else None
             built = None if target is None else _target(scenario, agent, gen, bench_rows, seed)
+            fmus = _fmus(scenario, agent, out, prefix) if fmu else {}
         except CompilerError:  # the compiler ran and failed: the manifest must not vouch for that code
             remove(gen.files["manifest"])
             raise
-        return CodegenResult(gen, library, built)
+        return CodegenResult(gen, library, built, fmus)
+
+
+def _fmus(scenario, agent, out, prefix):
+    """The controller's FMU and, under ideal actuation, the plant's (`auvsym.codegen.fmu`)."""
+    from .codegen.fmu import controller_fmu, plant_fmu
+    fmus = {"controller": controller_fmu(scenario, out / f"{prefix}.fmu", agent, prefix)}
+    from .integrators import FIXED_STEP
+    if scenario.actuation.ideal and scenario.simulation.integrator in FIXED_STEP:
+        fmus["plant"] = plant_fmu(scenario, out / f"{prefix}_plant.fmu", agent, f"{prefix}_plant")
+    return fmus
 
 
 def _target(scenario, agent, gen, rows, seed):

@@ -128,6 +128,9 @@ def _add_codegen(sub):
     p.add_argument("--target", choices=("cortex-m4f",),
                    help="also build the bare-metal bench for this target with arm-none-eabi-gcc, measure its "
                         "size, stack and heap, and run it on QEMU's Cortex-M4 board if qemu-system-arm is installed")
+    p.add_argument("--fmu", action="store_true",
+                   help="also write <prefix>.fmu (the controller as an FMI 2.0 Co-Simulation FMU) and, under ideal "
+                        "actuation, <prefix>_plant.fmu (the vehicle)")
     _controller_file_arg(p, "export this controller instead of the paper's law")
     p.add_argument("--json", action="store_true", help="print the manifest as JSON")
 
@@ -285,7 +288,7 @@ def cmd_verify(args):
 def cmd_codegen(args):
     scenario = app.load(args.scenario)
     res = app.codegen(scenario, agent=args.agent - 1, out=args.out, prefix=args.prefix, compile=args.compile,
-                      controller=args.controller, precision=args.precision, target=args.target)
+                      controller=args.controller, precision=args.precision, target=args.target, fmu=args.fmu)
     gen = res.generated
     if args.json:
         print(json_text(gen.manifest, sort_keys=True), end="")
@@ -302,6 +305,10 @@ def cmd_codegen(args):
           f"{gen.out_dir}/{gen.prefix}_testbench inputs.csv")
     if res.target is not None:
         _print_target(res.target)
+    for what, path in res.fmus.items():
+        print(f"  {path}  (the {what} as an FMI 2.0 Co-Simulation FMU)")
+    if res.fmus and "plant" not in res.fmus:
+        print("  no plant FMU: it covers the paper's ideal actuation and a fixed-step integrator")
     return EXIT_OK
 
 
