@@ -117,16 +117,32 @@ class ActuatorLayer:
             u_cmd, residual, saturated, converged = self._within(nu, q, lo, hi)
         else:
             u_cmd, _, saturated, residual, converged = allocation(nu, q)
-        a, r = self.lag(dt)
-        old = u_prev[0:m]
-        change = ca.DM(a) * (u_cmd - old)
-        if np.isfinite(r).any():  # an infinite r clips nothing
-            change = ca.fmin(ca.fmax(change, -ca.DM(r)), ca.DM(r))
-        u = ca.fmin(ca.fmax(old + change, lo), hi)
+        u = self._respond(dt, nu, u_cmd, u_prev[0:m], lo, hi)
         pad = lambda v: ca.vertcat(v, ca.MX.zeros(size - m))  # noqa: E731
         return ca.Function("actuator_step", [nu, q, u_prev],
                            [self.force(nu, u), pad(u_cmd), pad(u), residual, pad(saturated), converged],
                            ["nu", "q", "u_prev"], ["force", "u_cmd", "u", "residual", "saturated", "converged"])
+
+    def _respond(self, dt, nu, u_cmd, old, lo, hi):
+        """The actuators' state after one period `dt` from `old` towards the
+        commands `u_cmd` (first-order lag, rate limit), within their limits
+        `lo`, `hi` at `nu`: the one definition `step_function` and
+        `response_function` share."""
+        a, r = self.lag(dt)
+        change = ca.DM(a) * (u_cmd - old)
+        if np.isfinite(r).any():  # an infinite r clips nothing
+            change = ca.fmin(ca.fmax(change, -ca.DM(r)), ca.DM(r))
+        return ca.fmin(ca.fmax(old + change, lo), hi)
+
+    def response_function(self, dt):
+        """``actuator_response(nu, u_cmd, u_prev) -> (force, u)``: the
+        actuators' part of `step_function` without the allocation (the plant
+        FMU's, whose commands come from the controller's allocation)."""
+        nu, u_cmd, u_prev = ca.MX.sym("nu", 6), ca.MX.sym("u_cmd", self.m), ca.MX.sym("u_prev", self.m)
+        lo, hi = self.ranges(nu)
+        u = self._respond(dt, nu, u_cmd, u_prev, lo, hi)
+        return ca.Function("actuator_response", [nu, u_cmd, u_prev], [self.force(nu, u), u],
+                           ["nu", "u_cmd", "u_prev"], ["force", "u"])
 
     def allocation_export(self, name="allocation"):
         """The allocation as the exported controller has it (`auvsym.codegen`):

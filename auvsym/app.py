@@ -218,10 +218,11 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
         `bench_rows` controller inputs of the verification's samplers
         (seeded by `seed`). The manifest gets a ``target`` block.
     fmu : bool
-        Also write ``<prefix>.fmu`` (the controller, FMI 2.0 Co-Simulation)
-        and, under the paper's ideal actuation, ``<prefix>_plant.fmu`` (the
-        vehicle as the simulation steps it): `auvsym.codegen.fmu`. The paper's
-        law in double precision only.
+        Also write ``<prefix>.fmu`` (the controller, FMI 2.0 Co-Simulation;
+        with the vehicles' actuators, their commands too) and, with a
+        fixed-step integrator, ``<prefix>_plant.fmu`` (the vehicle, with its
+        actuators, as the simulation steps it): `auvsym.codegen.fmu`. The
+        paper's law in double precision only.
 
     Returns
     -------
@@ -257,11 +258,11 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
 
 
 def _fmus(scenario, agent, out, prefix):
-    """The controller's FMU and, under ideal actuation, the plant's (`auvsym.codegen.fmu`)."""
+    """The controller's FMU and, with a fixed-step integrator, the plant's (`auvsym.codegen.fmu`)."""
     from .codegen.fmu import controller_fmu, plant_fmu
-    fmus = {"controller": controller_fmu(scenario, out / f"{prefix}.fmu", agent, prefix)}
     from .integrators import FIXED_STEP
-    if scenario.actuation.ideal and scenario.simulation.integrator in FIXED_STEP:
+    fmus = {"controller": controller_fmu(scenario, out / f"{prefix}.fmu", agent, prefix)}
+    if scenario.simulation.integrator in FIXED_STEP:
         fmus["plant"] = plant_fmu(scenario, out / f"{prefix}_plant.fmu", agent, f"{prefix}_plant")
     return fmus
 

@@ -129,8 +129,8 @@ def _add_codegen(sub):
                    help="also build the bare-metal bench for this target with arm-none-eabi-gcc, measure its "
                         "size, stack and heap, and run it on QEMU's Cortex-M4 board if qemu-system-arm is installed")
     p.add_argument("--fmu", action="store_true",
-                   help="also write <prefix>.fmu (the controller as an FMI 2.0 Co-Simulation FMU) and, under ideal "
-                        "actuation, <prefix>_plant.fmu (the vehicle)")
+                   help="also write <prefix>.fmu (the controller as an FMI 2.0 Co-Simulation FMU) and, with a "
+                        "fixed-step integrator, <prefix>_plant.fmu (the vehicle, with its actuators if it flies them)")
     _controller_file_arg(p, "export this controller instead of the paper's law")
     p.add_argument("--json", action="store_true", help="print the manifest as JSON")
 
@@ -308,7 +308,7 @@ def cmd_codegen(args):
     for what, path in res.fmus.items():
         print(f"  {path}  (the {what} as an FMI 2.0 Co-Simulation FMU)")
     if res.fmus and "plant" not in res.fmus:
-        print("  no plant FMU: it covers the paper's ideal actuation and a fixed-step integrator")
+        print("  no plant FMU: the plant FMU steps a fixed-step integrator (rk, collocation)")
     return EXIT_OK
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 import casadi as ca
 
 import auvsym
+from auvsym.actuation import actuator_layers
 from auvsym.control_law import GAINS, INPUTS, OUTPUTS
 from auvsym.files import atomic_write
 from auvsym.integrators import FIXED_STEP
@@ -61,9 +62,18 @@ _GAIN_DOC = {"k_e1": "position gain of the virtual control (18)", "k_e2": "attit
              "tau_min": "the hysteresis quantizer's u_min, compensated in (49)"}
 
 
-def controller_variables():
+#: The unit of an actuator's command, by its type (a channel: that of its generalized force).
+_ACTUATOR_UNIT = {"thruster": "N", "propeller": "N", "fin": "rad"}
+
+
+def _actuator_units(layer):
+    return [_ACTUATOR_UNIT.get(a.kind) or ("N" if a.channel < 3 else "N.m") for a in layer.actuators]
+
+
+def controller_variables(layer=None):
     """``[(name, value reference, causality, variability, unit, description)]``
-    in value-reference order: inputs, gains, outputs."""
+    in value-reference order: inputs, gains, outputs (with `layer`, an
+    `auvsym.actuation.ActuatorLayer`, the actuators' commands last)."""
     rows, vr = [], 0
     for name, size, _, meaning in INPUTS:
         if name == "gains":
@@ -77,6 +87,11 @@ def controller_variables():
     for name, size, _, meaning in FMU_OUTPUTS:
         for k in range(size):
             rows.append((f"{name}[{k + 1}]", vr, "output", "discrete", _UNITS[name][k], f"{meaning}, element {k + 1}"))
+            vr += 1
+    if layer is not None:
+        for k, (a, unit) in enumerate(zip(layer.actuators, _actuator_units(layer))):
+            rows.append((f"u_cmd[{k + 1}]", vr, "output", "discrete", unit,
+                         f"command of actuator {k + 1} ({a.kind} {c_comment_text(a.name)}), the allocation of q_tau"))
             vr += 1
     return rows
 
@@ -134,6 +149,7 @@ def controller_fmu(scenario, path, agent=0, prefix="auvsym_controller"):
     with tempfile.TemporaryDirectory(prefix="auvsym-fmu-") as tmp:
         work = Path(tmp)
         gen = generate(scenario, agent=agent, out_dir=work / "src", prefix=prefix)
+        layer = actuator_layers(scenario).get(scenario.agents[agent].model.digest)
         u, q = ca.SX.sym("tau", 6), ca.SX.sym("q_prev", 6)
         quant = ca.Function(f"{prefix}_quantize", [u, q], [scenario.input.step(u, q)], ["tau", "q_prev"], ["q"])
         cg = ca.CodeGenerator(f"{prefix}_quantize.c", {"with_header": True, "verbose": False})
@@ -146,14 +162,14 @@ def controller_fmu(scenario, path, agent=0, prefix="auvsym_controller"):
         wrapper = fill_template(_wrapper_template("controller_model.c"), {
             "PREFIX": prefix, "GUARD": prefix.upper(), "AUVSYM_VERSION": auvsym.__version__,
             "SCENARIO": c_comment_text(scenario.name), "AGENT": str(agent + 1), "GUID": guid,
-            "N_OUTPUTS": str(sum(s for _, s, *_ in FMU_OUTPUTS)),
+            "N_OUTPUTS": str(sum(s for _, s, *_ in FMU_OUTPUTS) + (layer.m if layer is not None else 0)),
             "SCENARIO_GAINS": ", ".join(repr(float(g)) for g in scenario.gains_vector()),
             "START_INPUTS": ", ".join(repr(float(x)) for x in inputs)})
         src = work / "src"
         (src / f"{prefix}_fmu.c").write_text(wrapper)
         sources = [f"{prefix}.c", f"{prefix}.h", f"{prefix}_quantize.c", f"{prefix}_quantize.h", f"{prefix}_api.c",
                    f"{prefix}_api.h", f"{prefix}_fmu.c"]
-        xml = _model_description(prefix, guid, scenario.simulation.dt, controller_variables(), starts, {
+        xml = _model_description(prefix, guid, scenario.simulation.dt, controller_variables(layer), starts, {
             "description": f"auvsym controller of agent {agent + 1} of scenario {scenario.name} (SPEC section 6, "
                            f"eq. 49) with the hysteresis quantizer of eq. (9)"})
         return _package(path, work, src, prefix, sources, xml, generated=(f"{prefix}.c", f"{prefix}_quantize.c"))
@@ -182,20 +198,30 @@ def _package(path, work, src, prefix, sources, xml, generated):
     return atomic_write(path, buf.getvalue())
 
 
-def plant_variables():
-    """The plant FMU's variables: the applied force (inputs), the initial
-    state (parameters) and the state (outputs), in value-reference order."""
-    rows = [(f"force[{k + 1}]", k, "input", "continuous", _UNITS["tau"][k],
-             f"applied generalized force (body frame), element {k + 1}") for k in range(6)]
+def plant_variables(layer=None):
+    """The plant FMU's variables: its input (the applied force, or with
+    `layer` the actuators' commands), the initial state (parameters) and the
+    state (outputs: eta, nu, and the actuators' state), in value-reference
+    order."""
+    if layer is None:
+        rows = [(f"force[{k + 1}]", k, "input", "continuous", _UNITS["tau"][k],
+                 f"applied generalized force (body frame), element {k + 1}") for k in range(6)]
+    else:
+        rows = [(f"u_cmd[{k + 1}]", k, "input", "continuous", unit,
+                 f"command of actuator {k + 1} ({a.kind} {c_comment_text(a.name)})")
+                for k, (a, unit) in enumerate(zip(layer.actuators, _actuator_units(layer)))]
     for name, units, what in (("eta0", _UNITS["eta"], "initial pose"), ("nu0", _UNITS["nu"], "initial body velocity")):
         base = len(rows)
         rows += [(f"{name}[{k + 1}]", base + k, "parameter", "fixed", units[k], f"{what}, element {k + 1}")
                  for k in range(6)]
-    for name, units, what in (("eta", _UNITS["eta"], "pose [x y z phi theta psi] (NED, ZYX Euler)"),
-                              ("nu", _UNITS["nu"], "body velocity [u v w p q r]")):
+    outputs = [("eta", _UNITS["eta"], "pose [x y z phi theta psi] (NED, ZYX Euler)"),
+               ("nu", _UNITS["nu"], "body velocity [u v w p q r]")]
+    if layer is not None:
+        outputs.append(("u", _actuator_units(layer), "actuator state (after its lag and limits)"))
+    for name, units, what in outputs:
         base = len(rows)
         rows += [(f"{name}[{k + 1}]", base + k, "output", "continuous", units[k], f"{what}, element {k + 1}")
-                 for k in range(6)]
+                 for k in range(len(units))]
     return rows
 
 
@@ -204,7 +230,11 @@ def plant_fmu(scenario, path, agent=0, prefix="auvsym_plant"):
     simulation steps it: `auvsym.plant_integration.plant_step` at the
     scenario's period, integrator and substeps) to `path`.
 
-    The paper's ideal actuation: the input is the generalized force applied.
+    Under the paper's ideal actuation the input is the generalized force
+    applied; under the vehicles' actuators it is their commands (the
+    controller FMU's ``u_cmd``), and the FMU keeps their state: the lag and
+    limits of `auvsym.actuation.ActuatorLayer.response_function`, then its
+    force, as the simulation's step applies them.
 
     Raises
     ------
@@ -219,8 +249,14 @@ def plant_fmu(scenario, path, agent=0, prefix="auvsym_plant"):
     dt, a = float(sim.dt), scenario.agents[agent]
     substeps = sim.plant_substeps(dt)
     step = plant_step(a.model, dt, sim.integrator, substeps)
-    xs, fs = ca.MX.sym("xs", 12), ca.MX.sym("fs", 6)
-    f = ca.Function(prefix, [xs, fs], [step(xs, fs)], ["x", "force"], ["x_next"])
+    layer = actuator_layers(scenario).get(a.model.digest)
+    m = 0 if layer is None else layer.m
+    xs, cmd = ca.MX.sym("xs", 12 + m), ca.MX.sym("cmd", 6 if layer is None else m)
+    if layer is None:
+        f = ca.Function(prefix, [xs, cmd], [step(xs, cmd)], ["x", "force"], ["x_next"])
+    else:
+        force, u = layer.response_function(dt)(xs[6:12], cmd, xs[12:])
+        f = ca.Function(prefix, [xs, cmd], [ca.vertcat(step(xs[0:12], force), u)], ["x", "u_cmd"], ["x_next"])
     with tempfile.TemporaryDirectory(prefix="auvsym-fmu-") as tmp:
         work = Path(tmp)
         src = work / "src"
@@ -234,8 +270,12 @@ def plant_fmu(scenario, path, agent=0, prefix="auvsym_plant"):
             "PREFIX": prefix, "AUVSYM_VERSION": auvsym.__version__, "VEHICLE": c_comment_text(a.model.name),
             "SCENARIO": c_comment_text(scenario.name), "AGENT": str(agent + 1), "DT": repr(dt),
             "SUBSTEPS": str(substeps), "INTEGRATOR": c_comment_text(sim.integrator), "GUID": guid,
+            "N_CMD": str(6 if layer is None else m), "N_ACT": str(m),
+            "COMMAND_DOC": ("the generalized force applied (the quantized command q(tau) under the paper's ideal "
+                            "actuation)" if layer is None else f"the commands of its {m} actuators (their lag, "
+                                                                 f"limits and force inside)"),
             "START_STATE": ", ".join(repr(v) for v in start)}))
-        xml = _model_description(prefix, guid, dt, plant_variables(), [0.0] * 6 + start, {
+        xml = _model_description(prefix, guid, dt, plant_variables(layer), [0.0] * (6 if layer is None else m) + start, {
             "description": f"auvsym plant of agent {agent + 1} of scenario {scenario.name}: eqs. (1) and (3), "
                            f"{substeps} {sim.integrator} step(s) per period of {dt:g} s", "variable_step": "false"})
         return _package(path, work, src, prefix, [f"{prefix}.c", f"{prefix}.h", f"{prefix}_fmu.c"], xml,

@@ -124,7 +124,10 @@ def cosimulate(scenario, paths, duration):
     inputs = [cv[f"{k}[{i + 1}]"] for k, m in (("eta", 6), ("nu", 6), ("consensus", 3), ("consensus_rate", 3),
                                                 ("ref", 9), ("att_ref", 9), ("offset", 3)) for i in range(m)]
     state = [pv[f"eta[{k + 1}]"] for k in range(6)] + [pv[f"nu[{k + 1}]"] for k in range(6)]
-    force, q_tau = [pv[f"force[{k + 1}]"] for k in range(6)], [cv[f"q_tau[{k + 1}]"] for k in range(6)]
+    # the paper's ideal actuation: q(tau) is the force; with actuators, the controller's commands drive the plant's
+    m = sum(1 for name in pv if name.startswith("u_cmd["))
+    drive = [pv[f"u_cmd[{k + 1}]"] for k in range(m)] or [pv[f"force[{k + 1}]"] for k in range(6)]
+    command = [cv[f"u_cmd[{k + 1}]"] for k in range(m)] or [cv[f"q_tau[{k + 1}]"] for k in range(6)]
     dt = scenario.simulation.dt
     xs = []
     for k in range(int(round(duration / dt))):
@@ -133,7 +136,7 @@ def cosimulate(scenario, paths, duration):
         ref, att = (np.array(v).ravel() for v in reference(k * dt))
         c.setReal(inputs, list(np.r_[x, np.zeros(6), ref, att, scenario.agents[0].offset]))
         c.doStep(k * dt, dt)
-        p.setReal(force, c.getReal(q_tau))
+        p.setReal(drive, c.getReal(command))
         p.doStep(k * dt, dt)
     for s in (c, p):
         s.terminate()
@@ -150,6 +153,39 @@ def test_the_two_fmus_co_simulated_equal_auvsym_simulate(fmus):
     assert xs.shape == (len(run.data["t"]), 12) == (5000, 12)
     assert np.abs(xs[:, :6] - eta).max() <= 1e-9 and np.abs(xs[:, 6:] - nu).max() <= 1e-9
     assert np.abs(eta[-1] - eta[0]).max() > 1e-3  # the vehicle moved: a trajectory, not a fixed point
+
+
+def one_rov(tmp_path):
+    """One BlueROV2 Heavy of the built-in formation on its 8 thrusters, alone, 0.5 m off its place."""
+    text = (Path(app.__file__).parent / "data" / "scenarios" / "bluerov2-formation.toml").read_text()
+    head, rest = text.split("[[agent]]", 1)
+    first, *_, last = rest.split("[[agent]]")
+    text = head + "[[agent]]" + first + "[graph]" + last.split("[graph]", 1)[1]
+    text = (text.replace("edges = [[1, 2], [1, 3]]", "edges = []").replace('name = "bluerov2-formation"', 'name = "rov"')
+            .replace("eta0 = [0.05, 0.0, 0.0, 0, 0, 0]", "eta0 = [0.5, 0.0, 0.0, 0, 0, 0]"))
+    path = tmp_path / "rov.toml"
+    path.write_text(text)
+    return load_scenario(str(path))
+
+
+def test_with_thrusters_the_fmus_carry_the_allocation_and_the_actuators(tmp_path):
+    """The BlueROV2 on its 8 thrusters: the controller FMU outputs their
+    commands, the plant FMU keeps their lag and limits; co-simulated, they
+    equal auvsym simulate under [actuation] model = "vehicle"."""
+    scenario = one_rov(tmp_path)
+    assert not scenario.actuation.ideal
+    paths = app.codegen(scenario, out=tmp_path / "out", fmu=True).fmus
+    for path in paths.values():
+        assert validate_fmu(str(path)) == []
+    _, cv, _ = slave(paths["controller"])
+    assert sum(1 for name in cv if name.startswith("u_cmd[")) == 8
+    duration = 2.0
+    xs = cosimulate(scenario, paths, duration)
+    run = app.simulate(scenario, duration=duration, save_every=1)
+    assert xs.shape == (len(run.data["t"]), 12) == (400, 12)
+    assert np.abs(xs[:, :6] - run.data["eta"][:, 0, :]).max() <= 1e-9
+    assert np.abs(xs[:, 6:] - run.data["nu"][:, 0, :]).max() <= 1e-9
+    assert np.abs(run.data["eta"][-1, 0] - run.data["eta"][0, 0]).max() > 1e-2  # it moved
 
 
 def test_fmu_refuses_what_it_does_not_cover(tmp_path, capsys):

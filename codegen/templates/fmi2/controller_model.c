@@ -7,7 +7,9 @@
  * [t, t + h]: the control period is the communication step. The quantizer's
  * previous output is the FMU's internal state; fmi2Reset clears it. The
  * gains are tunable parameters. No heap beyond the instance itself (through
- * the environment's allocateMemory). */
+ * the environment's allocateMemory). Under the vehicles' actuators the FMU also
+ * allocates q(tau) to them (@PREFIX@_allocate at the own nu) and outputs the
+ * commands u_cmd. */
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -29,7 +31,7 @@ typedef struct {
     fmi2String name;
     double in[N_INPUTS];  /* eta, nu, consensus, consensus_rate, ref, att_ref, offset */
     double gains[N_GAINS];
-    double out[N_OUTPUTS]; /* tau, e_v, alpha, q_tau */
+    double out[N_OUTPUTS]; /* tau, e_v, alpha, q_tau, then the actuator commands u_cmd if any */
     double q_prev[6];     /* the hysteresis quantizer's state */
     double time;
     int status;           /* the last @PREFIX@_eval status */
@@ -80,6 +82,21 @@ static fmi2Status model_step(Instance* c, double t, double h) {
     memcpy(c->out + 12, y.alpha, sizeof y.alpha);
     memcpy(c->out + 18, q, sizeof q);
     memcpy(c->q_prev, q, sizeof q);
+#ifdef @GUARD@_N_ACTUATORS
+    {
+        @PREFIX@_allocation_input a;
+        @PREFIX@_allocation_output b;
+        int s;
+        memcpy(a.nu, x.nu, sizeof a.nu);
+        memcpy(a.tau_q, q, sizeof a.tau_q);
+        s = @PREFIX@_allocate(&a, &b);
+        if (s != @GUARD@_OK && s != @GUARD@_E_NOT_CONVERGED) { /* not converged: within the limits, still valid */
+            say(c, fmi2Error, "the allocation failed");
+            return fmi2Error;
+        }
+        memcpy(c->out + 24, b.u, sizeof b.u);
+    }
+#endif
     (void)t;
     (void)h;
     return fmi2OK;

@@ -4,9 +4,8 @@
  * The plant of eqs. (1) and (3) of auvsym's simulation, the same Function
  * (auvsym.plant_integration.plant_step): each fmi2DoStep(t, h) advances the
  * state [eta, nu] over h = @DT@ s, the control period, with the force held, in
- * @SUBSTEPS@ fixed step(s) of the "@INTEGRATOR@" integrator. The force is the
- * generalized force applied (the quantized command q(tau) under the paper's
- * ideal actuation). eta0 and nu0 are the initial state. */
+ * @SUBSTEPS@ fixed step(s) of the "@INTEGRATOR@" integrator. Its input is @COMMAND_DOC@.
+ * eta0 and nu0 are the initial state. */
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -15,16 +14,19 @@
 #include "@PREFIX@.h"
 
 #define DT @DT@
-#define VR_X0 6
-#define VR_OUTPUTS 18
-#define N_VR 30
+#define N_CMD @N_CMD@ /* the applied force (6), or the actuators' commands */
+#define N_ACT @N_ACT@ /* actuators whose state the plant keeps (0 under ideal actuation) */
+#define N_X (12 + N_ACT)
+#define VR_X0 N_CMD
+#define VR_OUTPUTS (N_CMD + 12)
+#define N_VR (VR_OUTPUTS + N_X)
 
 typedef struct {
     fmi2CallbackFunctions cb;
     fmi2String name;
-    double force[6];
+    double cmd[N_CMD];
     double x0[12]; /* eta0, nu0 */
-    double x[12];  /* eta, nu */
+    double x[N_X]; /* eta, nu, then the actuators' state */
     double time;
 } Instance;
 
@@ -41,7 +43,7 @@ static fmi2Status model_step(Instance* c, double t, double h) {
     casadi_real* res[@PREFIX@_SZ_RES];
     casadi_int iw[@PREFIX@_SZ_IW + 1];
     casadi_real w[@PREFIX@_SZ_W + 1];
-    double next[12];
+    double next[N_X];
     int k;
     (void)t;
     if (fabs(h - DT) > 1e-9 * DT) {
@@ -49,12 +51,12 @@ static fmi2Status model_step(Instance* c, double t, double h) {
         return fmi2Error;
     }
     arg[0] = c->x;
-    arg[1] = c->force;
+    arg[1] = c->cmd;
     res[0] = next;
     if (@PREFIX@(arg, res, iw, w, 0) != 0) {
         return fmi2Error;
     }
-    for (k = 0; k < 12; ++k) {
+    for (k = 0; k < N_X; ++k) {
         if (!isfinite(next[k])) {
             say(c, fmi2Error, "the state is no longer finite");
             return fmi2Error;
@@ -66,22 +68,23 @@ static fmi2Status model_step(Instance* c, double t, double h) {
 
 /* the start values (fmi2Instantiate, fmi2Reset) */
 static void model_start(Instance* c) {
-    memset(c->force, 0, sizeof c->force);
+    memset(c->cmd, 0, sizeof c->cmd);
     memcpy(c->x0, start_state, sizeof c->x0);
-    memcpy(c->x, start_state, sizeof c->x);
+    memset(c->x, 0, sizeof c->x); /* the actuators start at rest */
+    memcpy(c->x, start_state, sizeof c->x0);
 }
 
 /* the state from the initial-state parameters, as set in initialization mode */
 static fmi2Status model_init(Instance* c) {
-    memcpy(c->x, c->x0, sizeof c->x);
+    memcpy(c->x, c->x0, sizeof c->x0);
     return fmi2OK;
 }
 
 static double* slot(Instance* c, fmi2ValueReference vr) {
-    if (vr < VR_X0) return &c->force[vr];
+    if (vr < VR_X0) return &c->cmd[vr];
     if (vr < VR_OUTPUTS) return &c->x0[vr - VR_X0];
     if (vr < N_VR) return &c->x[vr - VR_OUTPUTS];
     return NULL;
 }
 
-#define VR_WRITABLE_END VR_OUTPUTS /* the force and the initial state are set, the state only read */
+#define VR_WRITABLE_END VR_OUTPUTS /* the input and the initial state are set, the state only read */
