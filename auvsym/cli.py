@@ -330,7 +330,8 @@ def _print_target(t):
     e = q["eval"]
     print(f"  on {q['board']}: {e['instructions_mean']:.0f} instructions a call on average "
           f"({e['instructions_min']:.0f} to {e['instructions_max']:.0f}, {e['calls']} calls), "
-          f"stack used {q['stack_used_bytes']} B")
+          f"stack used {q['stack_used_bytes']} B; the generated function alone "
+          f"{q['function']['instructions_mean']:.0f} ({q['function']['instructions_max']:.0f} at most)")
     if "allocate" in q:
         a = q["allocate"]
         print(f"  allocation: {a['instructions_mean']:.0f} instructions on average (up to {a['instructions_max']:.0f}), "

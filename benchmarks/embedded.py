@@ -42,7 +42,7 @@ def m4f(scenario, precision, rows, work):
                       bench_rows=rows)
     t = res.target
     q = t["qemu"]
-    row = {"instructions": q["eval"], "stack_worst_bytes": t["stack"]["auvsym_controller_eval"]["bytes"],
+    row = {"instructions": q["eval"], "function_instructions": q["function"], "stack_worst_bytes": t["stack"]["auvsym_controller_eval"]["bytes"],
            "stack_path": t["stack"]["auvsym_controller_eval"]["path"], "stack_used_bytes": q["stack_used_bytes"],
            "text_controller_bytes": t["size"]["controller_objects"]["text"],
            "image": t["size"]["controller_image"], "heap_symbols": t["heap"]["forbidden_found"]}
@@ -90,6 +90,8 @@ def main(argv=None):
     result["bars"] = {
         "law_single_max_instructions<=6000": s["instructions"]["instructions_max"] <= 6000,
         "law_single_mean_instructions<=6000": s["instructions"]["instructions_mean"] <= 6000,
+        "function_single_max_instructions<=6000": s["function_instructions"]["instructions_max"] <= 6000,
+        "function_single_mean_instructions<=6000": s["function_instructions"]["instructions_mean"] <= 6000,
         "law_and_allocation_max<=30000": brov["law_and_allocation_instructions_max"] <= 30000,
         "stack_worst<=1024": s["stack_worst_bytes"] <= 1024, "text<=16384": s["text_controller_bytes"] <= 16384}
     emit(result, args.out)

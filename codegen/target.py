@@ -330,7 +330,7 @@ def run_target(gen, build, testbench_rows=None, inputs=None):
     text = res.stdout + res.stderr
     if res.returncode != 0:
         raise TargetError(f"the bench on QEMU failed (exit {res.returncode}): {text.strip()[-1000:]}")
-    calib, rows, alloc, stack = [], [], [], {}
+    calib, rows, alloc, raw, stack = [], [], [], [], {}
     for line in text.splitlines():
         f = line.split()
         if not f:
@@ -341,6 +341,8 @@ def run_target(gen, build, testbench_rows=None, inputs=None):
             rows.append((int(f[2]), int(f[3]), [int(x, 16) for x in f[4:]]))
         elif f[0] == "A":
             alloc.append((int(f[2]), int(f[3]), [int(x, 16) for x in f[4:]]))
+        elif f[0] == "F":
+            raw.append((int(f[2]), int(f[3]), []))
         elif f[0] in ("S", "SA"):
             stack[f[0]] = int(f[1])
     if len(calib) < 2 or not rows:
@@ -353,6 +355,8 @@ def run_target(gen, build, testbench_rows=None, inputs=None):
            "method": "SysTick (processor clock) read before and after each call, under -icount shift=0; the tick's "
                      "worth in instructions from a loop of known count; resolution one tick",
            "eval": _counts(rows, per_tick), "stack_used_bytes": stack.get("S"),
+           "function": dict(_counts(raw, per_tick), note="the generated function alone, without the API's input "
+                                                         "and output checks (eval), on the same inputs"),
            "statuses": sorted({s for s, _, _ in rows})}
     if alloc:
         out["allocate"] = _counts(alloc, per_tick)

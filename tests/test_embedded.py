@@ -225,8 +225,10 @@ def test_m4f_run_on_qemu_counts_instructions_and_matches_x86(m4f):
     q = res.target["qemu"]
     assert q["instructions_per_tick"] == 40.0  # 25 MHz SysTick under -icount shift=0 (1 instruction / ns)
     assert q["statuses"] == [0]
-    e = q["eval"]
+    e, f = q["eval"], q["function"]
     assert 1000 < e["instructions_min"] <= e["instructions_mean"] <= e["instructions_max"]
+    # the generated function alone: the API's checks of 39 inputs and 18 outputs cost instructions on top
+    assert f["calls"] == e["calls"] and 1000 < f["instructions_mean"] < e["instructions_mean"]
     u = q["ulp_vs_x86"]
     assert u["at_channel_scale"]["alpha"] <= u["bound"] and u["at_channel_scale"]["e_v"] <= u["bound"]
     assert u["tau_at_channel_scale_resolved"] <= u["bound"]

@@ -6,13 +6,15 @@
  * prints through semihosting: "R row status ticks" and the 18 outputs
  * (tau, e_v, alpha) as bit patterns of @PREFIX@_real in hex; with actuators, "A row
  * status ticks" and @PREFIX@_allocate's u, tau_applied, saturated and
- * residual. "C n ticks" calibrates the tick: a loop of exactly 2 n
+ * residual; "F row 0 ticks" times the generated function @PREFIX@ alone, without
+ * the API's checks, on the same inputs. "C n ticks" calibrates the tick: a loop of exactly 2 n
  * instructions. "S bytes" is the deepest stack one controller call used
  * (the stack painted with a pattern before, scanned after), "SA" the
  * allocation's. It exits 1 if any status is not OK. */
 #include <stdint.h>
 #include <string.h>
 
+#include "@PREFIX@.h"
 #include "@PREFIX@_api.h"
 #include "m4f_bench_inputs.h"
 
@@ -167,6 +169,28 @@ int main(void) {
         p = put_reals(p, out.tau, 6);
         p = put_reals(p, out.e_v, 6);
         emit(put_reals(p, out.alpha, 6));
+        {
+            const casadi_real* arg[@PREFIX@_SZ_ARG];
+            casadi_real* res[@PREFIX@_SZ_RES];
+            casadi_int iw[@PREFIX@_SZ_IW + 1];
+            casadi_real w[@PREFIX@_SZ_W + 1];
+            @PREFIX@_output raw;
+            arg[0] = in.eta;
+            arg[1] = in.nu;
+            arg[2] = in.consensus;
+            arg[3] = in.consensus_rate;
+            arg[4] = in.ref;
+            arg[5] = in.att_ref;
+            arg[6] = in.offset;
+            arg[7] = in.gains;
+            res[0] = raw.tau;
+            res[1] = raw.e_v;
+            res[2] = raw.alpha;
+            t0 = SYST_CVR;
+            status = @PREFIX@(arg, res, iw, w, 0);
+            t1 = SYST_CVR;
+            emit(head("F ", r, status, elapsed(t0, t1)));
+        }
 #ifdef @GUARD@_N_ACTUATORS
         {
             @PREFIX@_allocation_input a;
