@@ -220,9 +220,9 @@ def codegen(scenario, agent=0, out=None, prefix="auvsym_controller", compile=Fal
     fmu : bool
         Also write ``<prefix>.fmu`` (the controller, FMI 2.0 Co-Simulation;
         with the vehicles' actuators, their commands too) and, with a
-        fixed-step integrator, ``<prefix>_plant.fmu`` (the vehicle, with its
-        actuators, as the simulation steps it): `auvsym.codegen.fmu`. The
-        paper's law in double precision only.
+        fixed-step integrator and no disturbance, ``<prefix>_plant.fmu`` (the
+        vehicle, with its actuators, as the simulation steps it):
+        `auvsym.codegen.fmu`. The paper's law in double precision only.
 
     Returns
     -------
@@ -262,7 +262,7 @@ def _fmus(scenario, agent, out, prefix):
     from .codegen.fmu import controller_fmu, plant_fmu
     from .integrators import FIXED_STEP
     fmus = {"controller": controller_fmu(scenario, out / f"{prefix}.fmu", agent, prefix)}
-    if scenario.simulation.integrator in FIXED_STEP:
+    if scenario.simulation.integrator in FIXED_STEP and scenario.disturbance is None:
         fmus["plant"] = plant_fmu(scenario, out / f"{prefix}_plant.fmu", agent, f"{prefix}_plant")
     return fmus
 

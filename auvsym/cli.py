@@ -308,7 +308,7 @@ def cmd_codegen(args):
     for what, path in res.fmus.items():
         print(f"  {path}  (the {what} as an FMI 2.0 Co-Simulation FMU)")
     if res.fmus and "plant" not in res.fmus:
-        print("  no plant FMU: the plant FMU steps a fixed-step integrator (rk, collocation)")
+        print("  no plant FMU: it needs a fixed-step integrator (rk, collocation) and no [disturbance] (it applies none)")
     return EXIT_OK
 
 

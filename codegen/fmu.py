@@ -239,13 +239,19 @@ def plant_fmu(scenario, path, agent=0, prefix="auvsym_plant"):
     Raises
     ------
     CodegenError
-        An adaptive integrator (the FMU steps a fixed-step one).
+        An adaptive integrator (the FMU steps a fixed-step one), or a
+        scenario with a disturbance (the FMU applies none: its input is the
+        force or the commands, and a disturbance is the co-simulating
+        tool's to add, not a silent difference from the simulation).
     """
     from auvsym.plant_integration import plant_step
     sim = scenario.simulation
     if sim.integrator not in FIXED_STEP:
         raise CodegenError(f"scenario {scenario.name!r}: integrator {sim.integrator!r} is adaptive; the plant FMU "
                            f"steps a fixed-step one ({', '.join(FIXED_STEP)})")
+    if scenario.disturbance is not None:
+        raise CodegenError(f"scenario {scenario.name!r} has a [disturbance]: the plant FMU applies none (add it in "
+                           f"the tool that co-simulates it); remove the table to export the plant")
     dt, a = float(sim.dt), scenario.agents[agent]
     substeps = sim.plant_substeps(dt)
     step = plant_step(a.model, dt, sim.integrator, substeps)

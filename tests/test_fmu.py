@@ -191,3 +191,11 @@ def test_with_thrusters_the_fmus_carry_the_allocation_and_the_actuators(tmp_path
 def test_fmu_refuses_what_it_does_not_cover(tmp_path, capsys):
     assert main(["codegen", "paper-admissible", "--fmu", "--precision", "single", "--out", str(tmp_path / "o")]) == 2
     assert "double precision" in capsys.readouterr().err
+    # a disturbance the plant FMU would not apply: the controller's FMU only, and the reason said
+    text = (Path(app.__file__).parent / "data" / "scenarios" / "remus-alone.toml").read_text()
+    path = tmp_path / "dist.toml"
+    path.write_text(text + "\n[disturbance]\nforce = [2.0, 1.0, 0.5, 0.0, 0.1, 0.1]\n")
+    assert main(["codegen", str(path), "--fmu", "--out", str(tmp_path / "d")]) == 0
+    assert "no plant FMU" in capsys.readouterr().out
+    assert (tmp_path / "d" / "auvsym_controller.fmu").is_file()
+    assert not (tmp_path / "d" / "auvsym_controller_plant.fmu").exists()
