@@ -314,6 +314,24 @@ def ulp_distance(a, b, scale=None):
 ULP_BOUND = 256
 
 
+def _parse_bench(text):
+    """The bench's lines (`bench.c`'s header): ``(calibration, eval rows,
+    allocation rows, function rows, stack)``; a row is ``(status, ticks,
+    bit patterns)``."""
+    calib, rows, alloc, raw, stack = [], [], [], [], {}
+    for line in text.splitlines():
+        f = line.split()
+        if not f:
+            continue
+        if f[0] == "C":
+            calib.append((int(f[1]), int(f[2])))
+        elif f[0] in ("R", "A", "F"):
+            {"R": rows, "A": alloc, "F": raw}[f[0]].append((int(f[2]), int(f[3]), [int(x, 16) for x in f[4:]]))
+        elif f[0] in ("S", "SA"):
+            stack[f[0]] = int(f[1])
+    return calib, rows, alloc, raw, stack
+
+
 def run_target(gen, build, testbench_rows=None, inputs=None):
     """Run the bench of `build` on QEMU and compare it with the x86 build
     (`testbench_rows`, its outputs on the bench's `inputs`, (k, 45)).
@@ -330,21 +348,7 @@ def run_target(gen, build, testbench_rows=None, inputs=None):
     text = res.stdout + res.stderr
     if res.returncode != 0:
         raise TargetError(f"the bench on QEMU failed (exit {res.returncode}): {text.strip()[-1000:]}")
-    calib, rows, alloc, raw, stack = [], [], [], [], {}
-    for line in text.splitlines():
-        f = line.split()
-        if not f:
-            continue
-        if f[0] == "C":
-            calib.append((int(f[1]), int(f[2])))
-        elif f[0] == "R":
-            rows.append((int(f[2]), int(f[3]), [int(x, 16) for x in f[4:]]))
-        elif f[0] == "A":
-            alloc.append((int(f[2]), int(f[3]), [int(x, 16) for x in f[4:]]))
-        elif f[0] == "F":
-            raw.append((int(f[2]), int(f[3]), []))
-        elif f[0] in ("S", "SA"):
-            stack[f[0]] = int(f[1])
+    calib, rows, alloc, raw, stack = _parse_bench(text)
     if len(calib) < 2 or not rows:
         raise TargetError(f"the bench on QEMU printed no result: {text.strip()[-500:]}")
     # ticks = a + b * instructions: the loop of n iterations is 2 n instructions
